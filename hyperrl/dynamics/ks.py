@@ -1,0 +1,171 @@
+"""Forced, controlled Kuramoto–Sivashinsky equation with a Fourier pseudo-spectral ETDRK4 solver.
+
+    s_t + s s_x + s_xx + s_xxxx + nu cos(4 pi x / L) = sum_i a_i psi_i(x),   x in [0, L) periodic.
+
+Pure torch: no RL in this module. Every function is batched over leading dimensions.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from hyperrl.dynamics._checks import resolve_device
+
+__all__ = ["KSSolver"]
+
+
+class KSSolver:
+    """ETDRK4 (Cox–Matthews) integrator with Kassam–Trefethen contour-integral coefficients.
+
+    The linear part ``k^2 - k^4`` is integrated exactly; the nonlinear term ``-(s^2)_x / 2`` and the
+    forcing ``f = sum_i a_i psi_i - nu cos(4 pi x / L)`` (held constant over one step) enter the
+    fourth-order exponential Runge–Kutta stages. Coefficients are computed once, in float64, and
+    stored in ``dtype``; the solver then works in that dtype on ``device``.
+
+    Args:
+        length: domain length L.
+        n_points: number of grid points N (even).
+        dt: time step of :meth:`step`.
+        n_actuators: number of Gaussian actuators, centred at ``(i + 1/2) L / n_actuators``.
+        actuator_width: width sigma of ``psi_i(x) = 0.5 exp(-(d(x, m_i) / sigma)^2)``.
+        dtype: ``torch.float32`` (fast, for RL) or ``torch.float64`` (for accuracy work).
+        device: torch device.
+
+    Example:
+        >>> import torch
+        >>> from hyperrl.dynamics import KSSolver
+        >>> solver = KSSolver(dtype=torch.float64)
+        >>> y0 = torch.cos(2 * torch.pi * solver.x / solver.length).expand(4, -1)
+        >>> y1 = solver.step(y0, torch.zeros(4, 8, dtype=torch.float64), nu=0.1)
+        >>> y1.shape
+        torch.Size([4, 64])
+    """
+
+    def __init__(
+        self,
+        length: float = 22.0,
+        n_points: int = 64,
+        dt: float = 0.1,
+        n_actuators: int = 8,
+        actuator_width: float = 0.8,
+        dtype: torch.dtype = torch.float32,
+        device: torch.device | str = "cpu",
+        contour_points: int = 32,
+    ) -> None:
+        if not (length > 0):
+            raise ValueError(f"KSSolver: length must be positive, got {length}")
+        if not (dt > 0) or not math.isfinite(dt):
+            raise ValueError(f"KSSolver: dt must be a positive finite number, got {dt}")
+        if n_points < 4 or n_points % 2:
+            raise ValueError(f"KSSolver: n_points must be an even integer >= 4, got {n_points}")
+        if n_actuators < 1:
+            raise ValueError(f"KSSolver: n_actuators must be >= 1, got {n_actuators}")
+        if not (actuator_width > 0):
+            raise ValueError(f"KSSolver: actuator_width must be positive, got {actuator_width}")
+        if dtype not in (torch.float32, torch.float64):
+            raise ValueError(f"KSSolver: dtype must be torch.float32 or torch.float64, got {dtype}")
+        self.length = float(length)
+        self.n_points = int(n_points)
+        self.dt = float(dt)
+        self.n_actuators = int(n_actuators)
+        self.actuator_width = float(actuator_width)
+        self.dtype = dtype
+        self.device = resolve_device(device)
+
+        f64 = dict(dtype=torch.float64, device=self.device)
+        x = self.length * torch.arange(self.n_points, **f64) / self.n_points
+        centres = (torch.arange(self.n_actuators, **f64) + 0.5) * self.length / self.n_actuators
+        dist = torch.remainder(x[None, :] - centres[:, None], self.length)
+        dist = torch.minimum(dist, self.length - dist)  # periodic distance
+        actuators = 0.5 * torch.exp(-((dist / self.actuator_width) ** 2))
+        nu_shape = torch.cos(4 * math.pi * x / self.length)
+
+        k = 2 * math.pi / self.length * torch.arange(self.n_points // 2 + 1, **f64)
+        lin = k**2 - k**4
+        # The Nyquist mode of a real signal has no well-defined odd derivative: drop it.
+        k_deriv = k.clone()
+        k_deriv[-1] = 0.0
+        coeffs = _etdrk4_coefficients(lin, self.dt, contour_points)
+
+        cdtype = torch.complex64 if dtype == torch.float32 else torch.complex128
+        self.x = x.to(dtype)
+        self.actuators = actuators.to(dtype)
+        self.nu_profile = nu_shape.to(dtype)
+        self.wavenumbers = k.to(dtype)
+        self.linear_rates = lin.to(dtype)
+        self._nonlinear_factor = (-0.5j * k_deriv).to(cdtype)
+        self._E, self._E2, self._Q, self._f1, self._f2, self._f3 = (c.to(dtype) for c in coeffs)
+
+    # ------------------------------------------------------------------ helpers
+    def forcing(self, actions: torch.Tensor, nu: torch.Tensor | float) -> torch.Tensor:
+        """Physical-space forcing ``sum_i a_i psi_i(x) - nu cos(4 pi x / L)``, shape ``(..., N)``."""
+        if actions.shape[-1] != self.n_actuators:
+            raise ValueError(
+                f"KSSolver: actions must have last dimension {self.n_actuators}, got shape {tuple(actions.shape)}"
+            )
+        nu = torch.as_tensor(nu, dtype=self.dtype, device=self.device)
+        return actions.to(self.dtype) @ self.actuators - nu[..., None] * self.nu_profile
+
+    def to_spectral(self, y: torch.Tensor) -> torch.Tensor:
+        return torch.fft.rfft(y, dim=-1)
+
+    def to_physical(self, v: torch.Tensor) -> torch.Tensor:
+        return torch.fft.irfft(v, n=self.n_points, dim=-1)
+
+    def _check_state(self, y: torch.Tensor) -> None:
+        if y.shape[-1] != self.n_points:
+            raise ValueError(
+                f"KSSolver: state must have last dimension {self.n_points}, got shape {tuple(y.shape)}"
+            )
+
+    def _nonlinear(self, v: torch.Tensor, forcing_hat: torch.Tensor) -> torch.Tensor:
+        u = torch.fft.irfft(v, n=self.n_points, dim=-1)
+        return self._nonlinear_factor * torch.fft.rfft(u * u, dim=-1) + forcing_hat
+
+    def _step_spectral(self, v: torch.Tensor, forcing_hat: torch.Tensor) -> torch.Tensor:
+        E, E2, Q = self._E, self._E2, self._Q
+        Nv = self._nonlinear(v, forcing_hat)
+        a = E2 * v + Q * Nv
+        Na = self._nonlinear(a, forcing_hat)
+        b = E2 * v + Q * Na
+        Nb = self._nonlinear(b, forcing_hat)
+        c = E2 * a + Q * (2 * Nb - Nv)
+        Nc = self._nonlinear(c, forcing_hat)
+        return E * v + Nv * self._f1 + 2 * (Na + Nb) * self._f2 + Nc * self._f3
+
+    # ------------------------------------------------------------------ public API
+    def step(self, y0: torch.Tensor, actions: torch.Tensor, nu: torch.Tensor | float) -> torch.Tensor:
+        """Advance the state ``y0`` (..., N) by one ``dt`` with ``actions`` (..., n_actuators) and ``nu``."""
+        return self.advance(y0, actions, nu, n_steps=1)
+
+    def advance(
+        self, y0: torch.Tensor, actions: torch.Tensor, nu: torch.Tensor | float, n_steps: int
+    ) -> torch.Tensor:
+        """Advance ``n_steps`` steps of ``dt`` with the forcing held constant, staying in Fourier space."""
+        self._check_state(y0)
+        forcing_hat = torch.fft.rfft(self.forcing(actions, nu), dim=-1)
+        v = torch.fft.rfft(y0.to(self.dtype), dim=-1)
+        for _ in range(int(n_steps)):
+            v = self._step_spectral(v, forcing_hat)
+        return torch.fft.irfft(v, n=self.n_points, dim=-1)
+
+
+def _etdrk4_coefficients(lin: torch.Tensor, dt: float, contour_points: int) -> tuple[torch.Tensor, ...]:
+    """Kassam & Trefethen (2005): evaluate the phi-functions by a mean over a circle in the complex plane.
+
+    A direct evaluation of e.g. ``(e^z - 1) / z`` cancels catastrophically for small ``|z|``; the
+    contour average around each ``z = dt * lin`` is accurate to machine precision for all modes.
+    """
+    hl = dt * lin
+    roots = torch.exp(
+        1j * math.pi * (torch.arange(1, contour_points + 1, dtype=torch.float64) - 0.5) / contour_points
+    )
+    lr = hl[:, None].to(torch.complex128) + roots.to(lin.device)[None, :]
+    e_lr = torch.exp(lr)
+    Q = dt * torch.real(torch.mean((torch.exp(lr / 2) - 1) / lr, dim=1))
+    f1 = dt * torch.real(torch.mean((-4 - lr + e_lr * (4 - 3 * lr + lr**2)) / lr**3, dim=1))
+    f2 = dt * torch.real(torch.mean((2 + lr + e_lr * (-2 + lr)) / lr**3, dim=1))
+    f3 = dt * torch.real(torch.mean((-4 - 3 * lr - lr**2 + e_lr * (4 - lr)) / lr**3, dim=1))
+    return torch.exp(hl), torch.exp(hl / 2), Q, f1, f2, f3

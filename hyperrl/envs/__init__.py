@@ -1,0 +1,7 @@
+"""Batched TorchRL environments of the parametric systems. Knows nothing of agents."""
+
+from hyperrl.envs.base import ParametricEnv
+from hyperrl.envs.gyre import GyreEnv
+from hyperrl.envs.ks import KSEnv
+
+__all__ = ["ParametricEnv", "KSEnv", "GyreEnv"]

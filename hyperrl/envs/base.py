@@ -1,0 +1,203 @@
+"""Shared machinery of the batched, parametric TorchRL environments: specs, seeding, partial resets."""
+
+from __future__ import annotations
+
+import logging
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from hyperrl.dynamics._checks import check_range, resolve_device
+
+__all__ = ["ParametricEnv"]
+
+log = logging.getLogger(__name__)
+
+
+class ParametricEnv(EnvBase):
+    """Base of :class:`~hyperrl.envs.KSEnv` and :class:`~hyperrl.envs.GyreEnv`.
+
+    Internal state is stored flat, ``(B, ...)`` with ``B = prod(batch_size)`` (1 for ``batch_size=[]``),
+    so that partial resets are plain row indexing. Subclasses implement :meth:`_reset_rows`,
+    :meth:`_observe` and :meth:`_step`.
+
+    TensorDict keys: ``"observation"`` (what the agent measures), ``"params"`` (mu), ``"action"``,
+    ``"reward"``, ``"done"``/``"terminated"``/``"truncated"``, and the two parts of the reward,
+    ``"state_cost"`` and ``"action_cost"`` (reward = -state_cost - action_cost).
+    """
+
+    batch_locked = True
+    obs_dim: int
+    params_dim: int
+    action_dim: int
+    param_names: tuple[str, ...]
+
+    def __init__(
+        self,
+        *,
+        batch_size: torch.Size | list[int] | tuple[int, ...] | int | None = None,
+        device: torch.device | str | None = "cpu",
+        seed: int | None = None,
+        dtype: torch.dtype = torch.float32,
+    ) -> None:
+        if isinstance(batch_size, int):
+            batch_size = [batch_size]
+        batch_size = torch.Size([] if batch_size is None else batch_size)
+        if any(b < 1 for b in batch_size):
+            raise ValueError(
+                f"{type(self).__name__}: batch_size entries must be >= 1, got {list(batch_size)}"
+            )
+        device = resolve_device(device)
+        super().__init__(batch_size=batch_size, device=device)
+        self.dtype = dtype
+        self.n_envs = max(1, batch_size.numel())
+        self._rng = torch.Generator(device=device)
+        self._step_count = torch.zeros(self.n_envs, dtype=torch.long, device=device)
+        self._params = torch.zeros(self.n_envs, self.params_dim, dtype=dtype, device=device)
+        self._make_specs()
+        if seed is None:
+            # Draw from the global RNG so that torch.manual_seed still makes runs reproducible.
+            seed = int(torch.randint(0, 2**62, (), dtype=torch.int64).item())
+        self.set_seed(seed)
+
+    # ------------------------------------------------------------------ specs
+    def _make_specs(self) -> None:
+        bs, dt = self.batch_size, self.dtype
+        self.observation_spec = Composite(
+            observation=Unbounded(shape=(*bs, self.obs_dim), dtype=dt, device=self.device),
+            params=Unbounded(shape=(*bs, self.params_dim), dtype=dt, device=self.device),
+            state_cost=Unbounded(shape=(*bs, 1), dtype=dt, device=self.device),
+            action_cost=Unbounded(shape=(*bs, 1), dtype=dt, device=self.device),
+            shape=bs,
+            device=self.device,
+        )
+        self.action_spec = Bounded(
+            low=-1.0, high=1.0, shape=(*bs, self.action_dim), dtype=dt, device=self.device
+        )
+        self.reward_spec = Unbounded(shape=(*bs, 1), dtype=dt, device=self.device)
+        self.done_spec = Composite(
+            {
+                key: Categorical(2, shape=(*bs, 1), dtype=torch.bool, device=self.device)
+                for key in ("done", "terminated", "truncated")
+            },
+            shape=bs,
+            device=self.device,
+        )
+
+    # ------------------------------------------------------------------ seeding / sampling
+    def _set_seed(self, seed: int | None) -> None:
+        self._rng.manual_seed(int(seed) % 2**63)
+
+    def _uniform(self, n: int, bounds: tuple[float, float]) -> torch.Tensor:
+        low, high = bounds
+        u = torch.rand(n, generator=self._rng, device=self.device, dtype=self.dtype)
+        return low + (high - low) * u
+
+    @staticmethod
+    def _range(name: str, value, owner: str) -> tuple[float, float]:
+        return check_range(name, value, owner)
+
+    # ------------------------------------------------------------------ reset
+    def _flat(self, td: TensorDictBase, key: str, width: int) -> torch.Tensor | None:
+        value = td.get(key, None)
+        if value is None:
+            return None
+        value = torch.as_tensor(value, device=self.device).to(self.dtype)
+        if value.numel() != self.n_envs * width:
+            raise ValueError(
+                f"{type(self).__name__}.reset: '{key}' must have shape {(*self.batch_size, width)}, "
+                f"got {tuple(value.shape)}"
+            )
+        value = value.reshape(self.n_envs, width)
+        if not torch.isfinite(value).all():
+            raise ValueError(f"{type(self).__name__}.reset: '{key}' contains non-finite values")
+        return value
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        rows = torch.arange(self.n_envs, device=self.device)
+        params = state = None
+        if tensordict is not None:
+            mask = tensordict.get("_reset", None)
+            if mask is not None:
+                rows = rows[mask.reshape(self.n_envs)]
+            params = self._flat(tensordict, "params", self.params_dim)
+            state = self._flat(tensordict, "state", self.state_dim)
+        if rows.numel():
+            self._step_count[rows] = 0
+            given_params = None if params is None else params[rows]
+            self._params[rows] = (
+                given_params if given_params is not None else self._sample_params(rows.numel())
+            )
+            self._reset_rows(rows, None if state is None else state[rows])
+        zeros = torch.zeros(*self.batch_size, 1, dtype=self.dtype, device=self.device)
+        falses = torch.zeros(*self.batch_size, 1, dtype=torch.bool, device=self.device)
+        return TensorDict(
+            {
+                "observation": self._observe(),
+                "params": self._params.reshape(*self.batch_size, self.params_dim).clone(),
+                "state_cost": zeros,
+                "action_cost": zeros.clone(),
+                "done": falses,
+                "terminated": falses.clone(),
+                "truncated": falses.clone(),
+            },
+            batch_size=self.batch_size,
+            device=self.device,
+        )
+
+    # ------------------------------------------------------------------ step helpers
+    def _action(self, tensordict: TensorDictBase) -> torch.Tensor:
+        action = tensordict.get("action")
+        if action.shape != (*self.batch_size, self.action_dim):
+            raise ValueError(
+                f"{type(self).__name__}.step: action must have shape {(*self.batch_size, self.action_dim)}, "
+                f"got {tuple(action.shape)}"
+            )
+        return action.to(self.dtype).reshape(self.n_envs, self.action_dim).clamp(-1.0, 1.0)
+
+    def _pack_step(
+        self,
+        state_cost: torch.Tensor,
+        action_cost: torch.Tensor,
+        terminated: torch.Tensor,
+        truncated: torch.Tensor,
+    ) -> TensorDictBase:
+        bs = self.batch_size
+        terminated = terminated.reshape(*bs, 1)
+        truncated = truncated.reshape(*bs, 1) & ~terminated
+        state_cost = state_cost.reshape(*bs, 1)
+        action_cost = action_cost.reshape(*bs, 1)
+        return TensorDict(
+            {
+                "observation": self._observe(),
+                "params": self._params.reshape(*bs, self.params_dim).clone(),
+                "state_cost": state_cost,
+                "action_cost": action_cost,
+                "reward": -(state_cost + action_cost),
+                "done": terminated | truncated,
+                "terminated": terminated,
+                "truncated": truncated,
+            },
+            batch_size=bs,
+            device=self.device,
+        )
+
+    # ------------------------------------------------------------------ for subclasses
+    state_dim: int
+
+    def _sample_params(self, n: int) -> torch.Tensor:
+        raise NotImplementedError
+
+    def _reset_rows(self, rows: torch.Tensor, state: torch.Tensor | None) -> None:
+        raise NotImplementedError
+
+    def _observe(self) -> torch.Tensor:
+        raise NotImplementedError
+
+    @property
+    def params(self) -> TensorDictBase:
+        """The current parameters by name, e.g. ``env.params["nu"]``."""
+        p = self._params.reshape(*self.batch_size, self.params_dim)
+        return TensorDict({n: p[..., i] for i, n in enumerate(self.param_names)}, batch_size=self.batch_size)

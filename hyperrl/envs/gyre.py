@@ -1,0 +1,141 @@
+"""Batched TorchRL environment: steer a particle to a target through a (parametric) double-gyre flow."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from tensordict import TensorDictBase
+
+from hyperrl.dynamics import DOMAIN, gyre_step
+from hyperrl.envs.base import ParametricEnv
+
+__all__ = ["GyreEnv"]
+
+
+class GyreEnv(ParametricEnv):
+    """Particle navigation in the double gyre (paper section 4.2).
+
+    The particle moves with the flow plus a control velocity ``speed * a`` (``a`` in ``[-1, 1]^2``),
+    integrated by RK4 with the true time and clamped to ``[0, 2] x [0, 1]``. Start and target are
+    uniform in ``start_range``/``target_range``; ``A`` and ``omega`` are uniform in their ranges
+    (equal ends: the fixed ``gyre`` task). The episode terminates when the particle comes within
+    ``sqrt(goal_tolerance)`` of the target and is truncated after ``max_steps`` steps.
+
+    observation = ``[x, y, k / max_steps]``, params = ``[x_target, y_target, A, omega]``, reward =
+    ``-|p_k - p_target|^2 - alpha |a_k|^2``. ``reset(td)`` takes ``td["params"]`` and, when given,
+    the start position ``td["state"]`` (``(*batch, 2)``).
+
+    Example:
+        >>> import math
+        >>> from hyperrl.envs import GyreEnv
+        >>> env = GyreEnv(A_range=(0.1, 0.4), omega_range=(2 * math.pi / 10, 2 * math.pi / 2),
+        ...               batch_size=[8], seed=0)
+        >>> env.rollout(5)["next", "reward"].shape
+        torch.Size([8, 5, 1])
+    """
+
+    param_names = ("x_target", "y_target", "A", "omega")
+    params_dim = 4
+    obs_dim = 3
+    action_dim = 2
+    state_dim = 2
+
+    def __init__(
+        self,
+        *,
+        A_range: tuple[float, float] = (0.1, 0.1),
+        omega_range: tuple[float, float] = (2 * math.pi / 10, 2 * math.pi / 10),
+        eps: float = 0.25,
+        start_range: tuple[tuple[float, float], tuple[float, float]] = ((0.1, 1.9), (0.1, 0.9)),
+        target_range: tuple[tuple[float, float], tuple[float, float]] = ((0.1, 1.9), (0.1, 0.9)),
+        dt: float = 0.1,
+        max_steps: int = 800,
+        speed: float = 0.2,
+        alpha: float = 0.1,
+        goal_tolerance: float = 0.005,
+        batch_size: torch.Size | list[int] | int | None = None,
+        device: torch.device | str | None = "cpu",
+        seed: int | None = None,
+        dtype: torch.dtype = torch.float32,
+    ) -> None:
+        name = type(self).__name__
+        self.A_range = self._range("A_range", A_range, name)
+        self.omega_range = self._range("omega_range", omega_range, name)
+        self.start_range = self._box("start_range", start_range, name)
+        self.target_range = self._box("target_range", target_range, name)
+        if not (dt > 0 and math.isfinite(dt)):
+            raise ValueError(f"{name}: dt must be a positive finite number, got {dt}")
+        if not (isinstance(max_steps, int) and max_steps >= 1):
+            raise ValueError(f"{name}: max_steps must be an integer >= 1, got {max_steps}")
+        if not (0 <= eps < 0.5):
+            raise ValueError(f"{name}: eps must be in [0, 0.5) for the gyre to stay in the domain, got {eps}")
+        for key, value in (("speed", speed), ("alpha", alpha), ("goal_tolerance", goal_tolerance)):
+            if not (value >= 0 and math.isfinite(value)):
+                raise ValueError(f"{name}: {key} must be a non-negative number, got {value}")
+        self.eps = float(eps)
+        self.dt = float(dt)
+        self.max_steps = max_steps
+        self.speed = float(speed)
+        self.alpha = float(alpha)
+        self.goal_tolerance = float(goal_tolerance)
+        super().__init__(batch_size=batch_size, device=device, seed=seed, dtype=dtype)
+        self._p = torch.zeros(self.n_envs, 2, dtype=dtype, device=self.device)
+        self._low = torch.tensor([DOMAIN[0][0], DOMAIN[1][0]], dtype=dtype, device=self.device)
+        self._high = torch.tensor([DOMAIN[0][1], DOMAIN[1][1]], dtype=dtype, device=self.device)
+
+    @classmethod
+    def _box(cls, name: str, value, owner: str) -> tuple[tuple[float, float], tuple[float, float]]:
+        try:
+            x_range, y_range = value
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"{owner}: {name} must be ((x_low, x_high), (y_low, y_high)), got {value!r}"
+            ) from None
+        box = (cls._range(f"{name}[x]", x_range, owner), cls._range(f"{name}[y]", y_range, owner))
+        for (low, high), (d_low, d_high), axis in zip(box, DOMAIN, "xy", strict=True):
+            if low < d_low or high > d_high:
+                raise ValueError(
+                    f"{owner}: {name}[{axis}]=({low}, {high}) leaves the domain [{d_low}, {d_high}]"
+                )
+        return box
+
+    @property
+    def state(self) -> torch.Tensor:
+        """Particle positions, ``(*batch_size, 2)``."""
+        return self._p.reshape(*self.batch_size, 2).clone()
+
+    def _sample_params(self, n: int) -> torch.Tensor:
+        (tx, ty) = self.target_range
+        return torch.stack(
+            (
+                self._uniform(n, tx),
+                self._uniform(n, ty),
+                self._uniform(n, self.A_range),
+                self._uniform(n, self.omega_range),
+            ),
+            dim=-1,
+        )
+
+    def _reset_rows(self, rows: torch.Tensor, state: torch.Tensor | None) -> None:
+        if state is None:
+            sx, sy = self.start_range
+            state = torch.stack((self._uniform(rows.numel(), sx), self._uniform(rows.numel(), sy)), dim=-1)
+        self._p[rows] = torch.minimum(torch.maximum(state, self._low), self._high)
+
+    def _observe(self) -> torch.Tensor:
+        frac = (self._step_count.to(self.dtype) / self.max_steps)[:, None]
+        return torch.cat((self._p, frac), dim=-1).reshape(*self.batch_size, self.obs_dim)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = self._action(tensordict)
+        target, A, omega = self._params[:, :2], self._params[:, 2], self._params[:, 3]
+        state_cost = torch.sum((self._p - target) ** 2, dim=-1)
+        action_cost = self.alpha * torch.sum(action**2, dim=-1)
+        t = self._step_count.to(self.dtype) * self.dt
+        p_next = gyre_step(self._p, t, self.speed * action, A, self.eps, omega, self.dt)
+        self._p = torch.minimum(torch.maximum(p_next, self._low), self._high)
+        self._step_count += 1
+        terminated = torch.sum((self._p - target) ** 2, dim=-1) < self.goal_tolerance
+        truncated = self._step_count >= self.max_steps
+        return self._pack_step(state_cost, action_cost, terminated, truncated)
