@@ -108,9 +108,7 @@ def ftle_field(
     if horizon == 0 or not math.isfinite(horizon):
         raise ValueError(f"ftle_field: horizon must be a non-zero finite number, got {horizon}")
     if not (dt > 0):
-        raise ValueError(
-            f"ftle_field: dt must be positive (the sign of horizon sets the direction), got {dt}"
-        )
+        raise ValueError(f"ftle_field: dt must be positive (the sign of horizon sets the direction), got {dt}")
     if nx < 3 or ny < 3:
         raise ValueError(f"ftle_field: need nx, ny >= 3, got nx={nx}, ny={ny}")
     device = resolve_device(device)

@@ -116,9 +116,7 @@ class KSSolver:
 
     def _check_state(self, y: torch.Tensor) -> None:
         if y.shape[-1] != self.n_points:
-            raise ValueError(
-                f"KSSolver: state must have last dimension {self.n_points}, got shape {tuple(y.shape)}"
-            )
+            raise ValueError(f"KSSolver: state must have last dimension {self.n_points}, got shape {tuple(y.shape)}")
 
     def _nonlinear(self, v: torch.Tensor, forcing_hat: torch.Tensor) -> torch.Tensor:
         u = torch.fft.irfft(v, n=self.n_points, dim=-1)
@@ -140,9 +138,7 @@ class KSSolver:
         """Advance the state ``y0`` (..., N) by one ``dt`` with ``actions`` (..., n_actuators) and ``nu``."""
         return self.advance(y0, actions, nu, n_steps=1)
 
-    def advance(
-        self, y0: torch.Tensor, actions: torch.Tensor, nu: torch.Tensor | float, n_steps: int
-    ) -> torch.Tensor:
+    def advance(self, y0: torch.Tensor, actions: torch.Tensor, nu: torch.Tensor | float, n_steps: int) -> torch.Tensor:
         """Advance ``n_steps`` steps of ``dt`` with the forcing held constant, staying in Fourier space."""
         self._check_state(y0)
         forcing_hat = torch.fft.rfft(self.forcing(actions, nu), dim=-1)
@@ -159,9 +155,7 @@ def _etdrk4_coefficients(lin: torch.Tensor, dt: float, contour_points: int) -> t
     contour average around each ``z = dt * lin`` is accurate to machine precision for all modes.
     """
     hl = dt * lin
-    roots = torch.exp(
-        1j * math.pi * (torch.arange(1, contour_points + 1, dtype=torch.float64) - 0.5) / contour_points
-    )
+    roots = torch.exp(1j * math.pi * (torch.arange(1, contour_points + 1, dtype=torch.float64) - 0.5) / contour_points)
     lr = hl[:, None].to(torch.complex128) + roots.to(lin.device)[None, :]
     e_lr = torch.exp(lr)
     Q = dt * torch.real(torch.mean((torch.exp(lr / 2) - 1) / lr, dim=1))

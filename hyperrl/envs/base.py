@@ -46,9 +46,7 @@ class ParametricEnv(EnvBase):
             batch_size = [batch_size]
         batch_size = torch.Size([] if batch_size is None else batch_size)
         if any(b < 1 for b in batch_size):
-            raise ValueError(
-                f"{type(self).__name__}: batch_size entries must be >= 1, got {list(batch_size)}"
-            )
+            raise ValueError(f"{type(self).__name__}: batch_size entries must be >= 1, got {list(batch_size)}")
         device = resolve_device(device)
         super().__init__(batch_size=batch_size, device=device)
         self.dtype = dtype
@@ -73,9 +71,7 @@ class ParametricEnv(EnvBase):
             shape=bs,
             device=self.device,
         )
-        self.action_spec = Bounded(
-            low=-1.0, high=1.0, shape=(*bs, self.action_dim), dtype=dt, device=self.device
-        )
+        self.action_spec = Bounded(low=-1.0, high=1.0, shape=(*bs, self.action_dim), dtype=dt, device=self.device)
         self.reward_spec = Unbounded(shape=(*bs, 1), dtype=dt, device=self.device)
         self.done_spec = Composite(
             {
@@ -89,6 +85,13 @@ class ParametricEnv(EnvBase):
     # ------------------------------------------------------------------ seeding / sampling
     def _set_seed(self, seed: int | None) -> None:
         self._rng.manual_seed(int(seed) % 2**63)
+
+    def get_rng_state(self) -> torch.Tensor:
+        """State of the env's private generator (for checkpoints)."""
+        return self._rng.get_state()
+
+    def set_rng_state(self, state: torch.Tensor) -> None:
+        self._rng.set_state(state.cpu())
 
     def _uniform(self, n: int, bounds: tuple[float, float]) -> torch.Tensor:
         low, high = bounds
@@ -127,9 +130,7 @@ class ParametricEnv(EnvBase):
         if rows.numel():
             self._step_count[rows] = 0
             given_params = None if params is None else params[rows]
-            self._params[rows] = (
-                given_params if given_params is not None else self._sample_params(rows.numel())
-            )
+            self._params[rows] = given_params if given_params is not None else self._sample_params(rows.numel())
             self._reset_rows(rows, None if state is None else state[rows])
         zeros = torch.zeros(*self.batch_size, 1, dtype=self.dtype, device=self.device)
         falses = torch.zeros(*self.batch_size, 1, dtype=torch.bool, device=self.device)

@@ -89,15 +89,11 @@ class GyreEnv(ParametricEnv):
         try:
             x_range, y_range = value
         except (TypeError, ValueError):
-            raise ValueError(
-                f"{owner}: {name} must be ((x_low, x_high), (y_low, y_high)), got {value!r}"
-            ) from None
+            raise ValueError(f"{owner}: {name} must be ((x_low, x_high), (y_low, y_high)), got {value!r}") from None
         box = (cls._range(f"{name}[x]", x_range, owner), cls._range(f"{name}[y]", y_range, owner))
         for (low, high), (d_low, d_high), axis in zip(box, DOMAIN, "xy", strict=True):
             if low < d_low or high > d_high:
-                raise ValueError(
-                    f"{owner}: {name}[{axis}]=({low}, {high}) leaves the domain [{d_low}, {d_high}]"
-                )
+                raise ValueError(f"{owner}: {name}[{axis}]=({low}, {high}) leaves the domain [{d_low}, {d_high}]")
         return box
 
     @property

@@ -44,6 +44,10 @@ class KSEnv(ParametricEnv):
 
     param_names = ("y_ref", "nu")
     params_dim = 2
+    # ``frame_skip`` is implemented in :meth:`_step` (``solver.advance(..., frame_skip)``). Without this
+    # flag torchrl >= 0.15 sees ``self.frame_skip > 1`` and wraps the env in a FrameSkipTransform,
+    # which would repeat every action twice more (4 solver steps per control step, 500-step episodes).
+    _has_frame_skip = True
 
     def __init__(
         self,
@@ -70,9 +74,7 @@ class KSEnv(ParametricEnv):
         self.nu_range = self._range("nu_range", nu_range, name)
         self.y_ref_range = self._range("y_ref_range", y_ref_range, name)
         if not (isinstance(n_sensors, int) and n_sensors >= 1 and n_points % n_sensors == 0):
-            raise ValueError(
-                f"{name}: n_sensors={n_sensors} must be a positive divisor of n_points={n_points}"
-            )
+            raise ValueError(f"{name}: n_sensors={n_sensors} must be a positive divisor of n_points={n_points}")
         if not (isinstance(frame_skip, int) and frame_skip >= 1):
             raise ValueError(f"{name}: frame_skip must be an integer >= 1, got {frame_skip}")
         if not (isinstance(max_steps, int) and max_steps >= 1):

@@ -1,0 +1,26 @@
+# python train.py [env=...] [agent=...] [protocol=...] [seed=...] [device=...]
+defaults:
+  - env: gyre_param
+  - agent: hyperl
+  - protocol: quick
+  - _self_
+
+seed: 0
+device: auto          # auto | cpu | cuda | cuda:1 ...
+torch_threads: null   # e.g. 1 when several runs share a machine (joblib sweeps)
+resume: false         # true: continue from checkpoint.pt in hydra.run.dir
+
+logger:
+  progress: true      # tqdm bar
+  wandb:
+    mode: offline     # offline | online | disabled
+    project: hyperrl
+
+hydra:
+  job:
+    chdir: false
+  run:
+    dir: runs/${env.name}/${agent.name}/${protocol.name}/seed${seed}_${now:%Y%m%d-%H%M%S}
+  sweep:
+    dir: multirun/${now:%Y%m%d-%H%M%S}
+    subdir: ${env.name}/${agent.name}/${protocol.name}/seed${seed}

@@ -1,0 +1,10 @@
+# Kuramoto–Sivashinsky, nu ~ U(-0.25, 0.25); the reference y_ref is drawn per episode.
+name: ks_param
+system: ks
+nu_range: [-0.25, 0.25]
+y_ref_range: [-3.0, 3.0]
+n_sensors: 8
+burn_in: 100.0
+max_steps: 1000
+frame_skip: 2
+alpha: 0.1

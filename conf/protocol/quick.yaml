@@ -1,0 +1,16 @@
+# @package _global_
+# Minutes on a 2-core CPU: fewer episodes, collected 10 at a time, and a narrower hypernetwork.
+protocol:
+  name: quick
+  total_episodes: 150
+  warmup_episodes: 10
+  eval_every: 20
+  eval_episodes: 10
+  n_envs: 10
+  batch_size: 128
+  updates_per_episode: 50
+  buffer_size: 200000
+  checkpoint_every: 1
+  max_steps: null
+agent:
+  embedding: [64, 64, 64]

@@ -1,0 +1,16 @@
+# @package _global_
+# Seconds: plumbing check for tests. Short episodes, tiny networks.
+protocol:
+  name: smoke
+  total_episodes: 6
+  warmup_episodes: 2
+  eval_every: 4
+  eval_episodes: 2
+  n_envs: 2
+  batch_size: 16
+  updates_per_episode: 3
+  buffer_size: 10000
+  checkpoint_every: 1
+  max_steps: 12
+agent:
+  embedding: [16, 16, 16]

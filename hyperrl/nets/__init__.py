@@ -1,0 +1,48 @@
+"""Policy and value networks as ``TensorDictModule``s reading ``observation`` and ``params``."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from tensordict.nn import TensorDictModule
+
+from hyperrl.nets.hyper import HyperActor, HyperCritic, HyperEmbedding, HyperMainNet, ResBlock
+from hyperrl.nets.mlp import MLPActor, MLPCritic
+
+__all__ = [
+    "ResBlock",
+    "HyperEmbedding",
+    "HyperMainNet",
+    "HyperActor",
+    "HyperCritic",
+    "MLPActor",
+    "MLPCritic",
+    "hyper_actor",
+    "hyper_critic",
+    "mlp_actor",
+    "mlp_critic",
+]
+
+CONTEXT_KEYS = ("observation", "params")
+
+
+def hyper_actor(obs_dim: int, params_dim: int, action_dim: int, **kwargs) -> TensorDictModule:
+    """``TensorDictModule(HyperActor)``: ``(observation, params) -> action``."""
+    net = HyperActor(obs_dim, params_dim, action_dim, **kwargs)
+    return TensorDictModule(net, in_keys=list(CONTEXT_KEYS), out_keys=["action"])
+
+
+def hyper_critic(obs_dim: int, params_dim: int, action_dim: int, **kwargs) -> TensorDictModule:
+    """``TensorDictModule(HyperCritic)``: ``(observation, params, action) -> state_action_value``."""
+    net = HyperCritic(obs_dim, params_dim, action_dim, **kwargs)
+    return TensorDictModule(net, in_keys=[*CONTEXT_KEYS, "action"], out_keys=["state_action_value"])
+
+
+def mlp_actor(in_keys: Sequence[str], in_dim: int, action_dim: int, hidden: Sequence[int]) -> TensorDictModule:
+    """``TensorDictModule(MLPActor)`` reading ``in_keys`` (``["observation", "params"]`` or ``["observation"]``)."""
+    return TensorDictModule(MLPActor(in_dim, action_dim, hidden), in_keys=list(in_keys), out_keys=["action"])
+
+
+def mlp_critic(in_keys: Sequence[str], in_dim: int, hidden: Sequence[int]) -> TensorDictModule:
+    """``TensorDictModule(MLPCritic)`` reading ``[*in_keys, "action"]``; ``in_dim`` includes the action."""
+    return TensorDictModule(MLPCritic(in_dim, hidden), in_keys=[*in_keys, "action"], out_keys=["state_action_value"])

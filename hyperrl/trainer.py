@@ -1,0 +1,510 @@
+"""The TD3 training loop of the paper's Algorithm 2, on TorchRL parts, with checkpoints and resume.
+
+Read :func:`train` top to bottom: validate, build, (resume), then repeat {collect a batch of
+episodes, update, evaluate, log, checkpoint}. Each collection is ``n_envs`` parallel episodes of the
+batched env, reset at each iteration, so that a checkpoint between iterations holds everything
+needed to continue exactly: a resumed run on CPU reproduces the uninterrupted one row for row.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import math
+import os
+import time
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs import ExplorationType, InitTracker, TransformedEnv, set_exploration_type
+from tqdm.auto import tqdm
+
+from hyperrl.agents import AGENTS, Agent, build_agent
+from hyperrl.dynamics._checks import resolve_device
+from hyperrl.envs import GyreEnv, KSEnv, ParametricEnv
+
+__all__ = ["ConfigError", "train", "make_env", "evaluate", "episode_sums", "METRIC_COLUMNS", "SYSTEMS"]
+
+log = logging.getLogger(__name__)
+
+SYSTEMS: dict[str, type[ParametricEnv]] = {"ks": KSEnv, "gyre": GyreEnv}
+METRIC_COLUMNS = [
+    "episode",
+    "frames",
+    "return",
+    "state_cost",
+    "action_cost",
+    "length",
+    "eval_return_mean",
+    "eval_return_std",
+    "critic_loss",
+    "actor_loss",
+    "updates",
+    "seconds",
+]
+CHECKPOINT = "checkpoint.pt"
+METRICS = "metrics.csv"
+# Keys a transition needs for TD3; the rest (costs, init flags) is logged, not stored.
+BUFFER_KEYS = (
+    "observation",
+    "params",
+    "action",
+    ("next", "observation"),
+    ("next", "params"),
+    ("next", "reward"),
+    ("next", "done"),
+    ("next", "terminated"),
+)
+
+
+class ConfigError(ValueError):
+    """Bad user input, reported in one line before any work starts."""
+
+
+@dataclass
+class Protocol:
+    """How long to train and how often to evaluate (``conf/protocol/*.yaml``)."""
+
+    name: str = "quick"
+    total_episodes: int = 200
+    warmup_episodes: int = 20
+    eval_every: int = 40
+    eval_episodes: int = 10
+    n_envs: int = 10
+    batch_size: int = 256
+    updates_per_episode: int = 100
+    buffer_size: int = 1_000_000
+    checkpoint_every: int = 1
+    max_steps: int | None = None  # shorter episodes than the env's default (smoke tests)
+
+    def validate(self) -> None:
+        positive = (
+            "total_episodes",
+            "eval_every",
+            "eval_episodes",
+            "n_envs",
+            "batch_size",
+            "buffer_size",
+            "checkpoint_every",
+        )
+        for key in positive:
+            if int(getattr(self, key)) < 1:
+                raise ConfigError(f"protocol.{key} must be >= 1, got {getattr(self, key)}")
+        if self.warmup_episodes < 0 or self.updates_per_episode < 0:
+            raise ConfigError("protocol.warmup_episodes and protocol.updates_per_episode must be >= 0")
+        if self.warmup_episodes >= self.total_episodes:
+            raise ConfigError(
+                f"protocol.warmup_episodes={self.warmup_episodes} leaves no training episodes "
+                f"(total_episodes={self.total_episodes})"
+            )
+        if self.max_steps is not None and int(self.max_steps) < 1:
+            raise ConfigError(f"protocol.max_steps must be >= 1 or null, got {self.max_steps}")
+
+
+@dataclass
+class Progress:
+    """Counters that a checkpoint carries across a restart."""
+
+    iteration: int = 0
+    episodes: int = 0
+    frames: int = 0
+    updates: int = 0
+    rows: int = 0
+    seconds: float = 0.0
+    evaluations: list[dict[str, float]] = field(default_factory=list)
+    random_return: float | None = None
+    wandb_id: str | None = None
+
+
+# ---------------------------------------------------------------------------- building blocks
+def make_env(
+    env_cfg: Mapping[str, Any], *, batch_size: int, seed: int, device: torch.device, max_steps: int | None = None
+) -> ParametricEnv:
+    """Instantiate ``conf/env/*.yaml``: ``system`` picks the class, the other keys are its kwargs."""
+    kwargs = {k: v for k, v in dict(env_cfg).items() if k not in ("name", "system")}
+    kwargs = {k: tuple(v) if isinstance(v, list | tuple) else v for k, v in kwargs.items()}
+    system = env_cfg.get("system")
+    if system not in SYSTEMS:
+        raise ConfigError(f"unknown env system {system!r}; choose one of {sorted(SYSTEMS)}")
+    if max_steps is not None:
+        kwargs["max_steps"] = int(max_steps)
+    try:
+        return SYSTEMS[system](batch_size=[batch_size], seed=seed, device=device, **kwargs)
+    except TypeError as err:  # an unknown keyword
+        raise ConfigError(f"env {env_cfg.get('name', system)}: {err}") from None
+
+
+def episode_sums(values: torch.Tensor, done: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Per-episode sums of ``values`` ``(n_envs, T, k)`` for episodes that end in this batch.
+
+    Every row starts a fresh episode at ``t = 0`` (the collector resets at each iteration). Returns
+    ``(sums (n_episodes, k), lengths (n_episodes,), end_time (n_episodes,))``, ordered by when the
+    episodes end (then by env index); an unfinished tail at the end of a row is left out.
+    """
+    n_envs, horizon = done.shape
+    running = torch.cumsum(values, dim=1)  # (n, T, k)
+    done_t, done_env = torch.nonzero(done.T, as_tuple=True)  # time-major order
+    order = torch.argsort(done_env * horizon + done_t, stable=True)  # group by env to find predecessors
+    env_sorted, t_sorted = done_env[order], done_t[order]
+    first = torch.ones_like(env_sorted, dtype=torch.bool)
+    first[1:] = env_sorted[1:] != env_sorted[:-1]
+    prev_t = torch.where(first, torch.full_like(t_sorted, -1), torch.roll(t_sorted, 1))
+    end_value = running[env_sorted, t_sorted]
+    start_value = torch.where(first[:, None], torch.zeros_like(end_value), running[env_sorted, prev_t.clamp(min=0)])
+    sums, lengths = end_value - start_value, t_sorted - prev_t
+    back = torch.argsort(order)  # undo the env grouping: back to time-major order
+    return sums[back], lengths[back], t_sorted[back]
+
+
+@torch.no_grad()
+def evaluate(env: ParametricEnv, policy, seed: int) -> dict[str, torch.Tensor]:
+    """One deterministic episode in each of the ``env.batch_size`` envs, the same episodes at every call.
+
+    ``policy=None`` takes uniform random actions (the reference a learning curve must beat).
+    """
+    env.set_seed(seed)
+    max_steps = env.max_steps
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        rollout = env.rollout(max_steps, policy, break_when_any_done=False)
+    done = rollout["next", "done"].squeeze(-1)
+    alive = (torch.cumsum(done.int(), dim=1) - done.int()) == 0  # up to and including the first done
+    mask = alive.to(rollout["next", "reward"].dtype)
+    returns = (rollout["next", "reward"].squeeze(-1) * mask).sum(1)
+    state_cost = (rollout["next", "state_cost"].squeeze(-1) * mask).sum(1)
+    return {"return": returns, "state_cost": state_cost, "length": mask.sum(1)}
+
+
+# ---------------------------------------------------------------------------- persistence
+def _atomic_save(obj: Any, path: Path) -> None:
+    """Write to a temporary file, fsync, then rename: a crash leaves the old checkpoint or the new one."""
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as fh:
+        torch.save(obj, fh)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
+class MetricsCSV:
+    """``metrics.csv``, one row per training episode, truncated on resume to what the checkpoint saw."""
+
+    def __init__(self, path: Path, keep_rows: int | None) -> None:
+        self.path = path
+        if keep_rows is None or not path.exists():
+            with open(path, "w", newline="") as fh:
+                csv.writer(fh).writerow(METRIC_COLUMNS)
+        else:
+            with open(path, newline="") as fh:
+                lines = fh.readlines()[: keep_rows + 1]
+            with open(path, "w", newline="") as fh:
+                fh.writelines(lines)
+
+    def append(self, rows: list[dict[str, Any]]) -> None:
+        with open(self.path, "a", newline="") as fh:
+            writer = csv.DictWriter(fh, METRIC_COLUMNS)
+            for row in rows:
+                writer.writerow({k: _fmt(row.get(k)) for k in METRIC_COLUMNS})
+            fh.flush()
+            os.fsync(fh.fileno())
+
+
+def _fmt(value: Any) -> Any:
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return f"{value:.6g}" if math.isfinite(value) else str(value)
+    return value
+
+
+class WandbRun:
+    """Weights & Biases through TorchRL's ``WandbLogger``; offline by default, so no network is needed."""
+
+    def __init__(self, cfg: Mapping[str, Any], run_dir: Path, config: dict, run_id: str | None) -> None:
+        self.logger = None
+        self.id = run_id
+        mode = cfg.get("mode", "offline")
+        if mode not in ("offline", "online", "disabled"):
+            raise ConfigError(f"logger.wandb.mode must be offline, online or disabled, got {mode!r}")
+        if mode == "disabled":
+            return
+        os.environ.setdefault("WANDB_SILENT", "true")
+        import wandb
+        from torchrl.record.loggers.wandb import WandbLogger
+
+        self.id = run_id or wandb.util.generate_id()
+        self.logger = WandbLogger(
+            exp_name=run_dir.name,
+            offline=mode == "offline",
+            save_dir=str(run_dir),
+            project=cfg.get("project", "hyperrl"),
+            id=self.id,
+            resume="allow",
+            config=config,
+        )
+
+    def log(self, rows: list[dict[str, Any]]) -> None:
+        if self.logger is None:
+            return
+        for row in rows:
+            for key, value in row.items():
+                if key != "episode" and isinstance(value, int | float) and value is not None:
+                    self.logger.log_scalar(key, float(value), step=int(row["episode"]))
+
+    def close(self) -> None:
+        if self.logger is not None:
+            self.logger.experiment.finish()
+
+
+# ---------------------------------------------------------------------------- the loop
+def _update(agent: Agent, optimizers, batch: TensorDictBase, update_actor: bool) -> tuple[float, float | None]:
+    actor_opt, critic_opt = optimizers
+    critic_loss, _ = agent.loss.value_loss(batch)
+    critic_opt.zero_grad(set_to_none=True)
+    critic_loss.backward()
+    critic_opt.step()
+    if not update_actor:
+        return critic_loss.detach(), None
+    actor_loss, _ = agent.loss.actor_loss(batch)
+    actor_opt.zero_grad(set_to_none=True)
+    actor_loss.backward()
+    actor_opt.step()
+    agent.target_updater.step()
+    return critic_loss.detach(), actor_loss.detach()
+
+
+def _resolved(cfg: DictConfig | Mapping[str, Any]) -> dict[str, Any]:
+    if isinstance(cfg, DictConfig):
+        return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
+    return json.loads(json.dumps(cfg))
+
+
+def _comparable(config: dict[str, Any]) -> dict[str, Any]:
+    """What must not change between a run and its resumption."""
+    return {k: config.get(k) for k in ("env", "agent", "protocol", "seed")}
+
+
+def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path) -> dict[str, Any]:
+    """Train ``cfg.agent`` on ``cfg.env`` under ``cfg.protocol``, writing everything to ``run_dir``.
+
+    Returns a summary (also written to ``summary.json``). Raises :class:`ConfigError` for bad input,
+    before any work is done.
+    """
+    config = _resolved(cfg)
+    run_dir = Path(run_dir)
+    # ---- 1. validate everything that can be wrong before doing any work
+    try:
+        device = resolve_device(config.get("device", "auto"))
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    agent_cfg = dict(config.get("agent") or {})
+    agent_name = agent_cfg.pop("name", None)
+    if agent_name not in AGENTS:
+        raise ConfigError(f"unknown agent {agent_name!r}; choose one of {sorted(AGENTS)}")
+    try:
+        protocol = Protocol(**dict(config.get("protocol") or {}))
+    except TypeError as err:
+        raise ConfigError(f"protocol: {err}") from None
+    protocol.validate()
+    seed = int(config.get("seed", 0))
+    checkpoint_path = run_dir / CHECKPOINT
+    resume = bool(config.get("resume", False))
+    if resume and not checkpoint_path.exists():
+        raise ConfigError(f"resume=true but there is no {CHECKPOINT} in {run_dir}")
+    torch.manual_seed(seed)
+    try:
+        env = make_env(
+            config["env"], batch_size=protocol.n_envs, seed=seed, device=device, max_steps=protocol.max_steps
+        )
+        eval_env = make_env(
+            config["env"],
+            batch_size=protocol.eval_episodes,
+            seed=seed + 10_000,
+            device=device,
+            max_steps=protocol.max_steps,
+        )
+        agent = build_agent(agent_name, env, agent_cfg, device=device)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    checkpoint = torch.load(checkpoint_path, map_location=device, weights_only=False) if resume else None
+    if checkpoint is not None and _comparable(checkpoint["config"]) != _comparable(config):
+        raise ConfigError(f"resume=true: the config differs from the one of the run in {run_dir}")
+    wandb_run = WandbRun(
+        config.get("logger", {}).get("wandb", {}),
+        run_dir,
+        config,
+        checkpoint["progress"]["wandb_id"] if checkpoint else None,
+    )
+
+    # ---- 2. build the TorchRL pieces
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(config)))
+    steps = env.max_steps
+    frames_per_batch = protocol.n_envs * steps
+    warmup_iterations = math.ceil(protocol.warmup_episodes / protocol.n_envs)
+    optimizers = agent.optimizers()
+    buffer = TensorDictReplayBuffer(
+        storage=LazyTensorStorage(protocol.buffer_size, device=device),
+        batch_size=protocol.batch_size,
+    )
+    progress = Progress()
+    if checkpoint is not None:
+        agent.loss.load_state_dict(checkpoint["loss"])
+        for opt, state in zip(optimizers, checkpoint["optimizers"], strict=True):
+            opt.load_state_dict(state)
+        buffer.load_state_dict(checkpoint["buffer"])
+        progress = Progress(**checkpoint["progress"])
+    progress.wandb_id = wandb_run.id
+    metrics = MetricsCSV(run_dir / METRICS, keep_rows=progress.rows if checkpoint else None)
+    if progress.random_return is None:
+        progress.random_return = float(evaluate(eval_env, None, seed + 10_000)["return"].mean())
+    train_env = TransformedEnv(env, InitTracker())
+    collector = Collector(
+        train_env,
+        agent.exploration_policy,
+        frames_per_batch=frames_per_batch,
+        total_frames=-1,
+        init_random_frames=max(0, warmup_iterations - progress.iteration) * frames_per_batch or None,
+        reset_at_each_iter=True,
+        device=device,
+        storing_device=device,
+    )
+    if checkpoint is not None:  # after the collector's construction-time reset, as in the first run
+        torch.set_rng_state(checkpoint["rng"]["torch"])
+        if device.type == "cuda" and checkpoint["rng"].get("cuda") is not None:
+            torch.cuda.set_rng_state(checkpoint["rng"]["cuda"], device)
+        env.set_rng_state(checkpoint["rng"]["env"])
+
+    # ---- 3. Algorithm 2: collect, update, evaluate, log, checkpoint
+    bar = tqdm(
+        total=protocol.total_episodes,
+        initial=min(progress.episodes, protocol.total_episodes),
+        desc=f"{config['env'].get('name', '')}/{agent_name}",
+        unit="ep",
+        disable=not config.get("logger", {}).get("progress", True),
+        dynamic_ncols=True,
+    )
+    start = time.perf_counter() - progress.seconds
+    try:
+        for data in collector:
+            if progress.episodes >= protocol.total_episodes:
+                break
+            t0 = time.perf_counter()
+            progress.iteration += 1
+            progress.frames += data.numel()
+            buffer.extend(data.reshape(-1).select(*BUFFER_KEYS))
+            nxt = data["next"]
+            sums, lengths, _ = episode_sums(
+                torch.cat([nxt["reward"], nxt["state_cost"], nxt["action_cost"]], dim=-1),
+                nxt["done"].squeeze(-1),
+            )
+            n_new = sums.shape[0]
+            critic_losses, actor_losses = [], []
+            if progress.iteration >= warmup_iterations and len(buffer) >= protocol.batch_size:
+                for _ in range(protocol.updates_per_episode * n_new):
+                    progress.updates += 1
+                    c, a = _update(
+                        agent, optimizers, buffer.sample(), progress.updates % agent.config.policy_delay == 0
+                    )
+                    critic_losses.append(c)
+                    if a is not None:
+                        actor_losses.append(a)
+            critic_loss = float(torch.stack(critic_losses).mean()) if critic_losses else None
+            actor_loss = float(torch.stack(actor_losses).mean()) if actor_losses else None
+            if critic_loss is not None and not math.isfinite(critic_loss):
+                raise FloatingPointError(f"critic loss became {critic_loss} at update {progress.updates}")
+
+            first_episode = progress.episodes
+            progress.episodes += n_new
+            eval_row: dict[str, float] = {}
+            crossed = first_episode // protocol.eval_every < progress.episodes // protocol.eval_every
+            final = progress.episodes >= protocol.total_episodes
+            if n_new and (crossed or final):
+                ev = evaluate(eval_env, agent.actor, seed + 10_000)
+                eval_row = {
+                    "eval_return_mean": float(ev["return"].mean()),
+                    "eval_return_std": float(ev["return"].std(unbiased=False)),
+                }
+                progress.evaluations.append(
+                    {"episode": progress.episodes, **eval_row, "eval_state_cost": float(ev["state_cost"].mean())}
+                )
+            progress.seconds = time.perf_counter() - start
+            rows = []
+            frames_before = progress.frames - data.numel()
+            for i in range(n_new):
+                rows.append(
+                    {
+                        "episode": first_episode + i + 1,
+                        "frames": frames_before + int(lengths[: i + 1].sum()),
+                        "return": float(sums[i, 0]),
+                        "state_cost": float(sums[i, 1]),
+                        "action_cost": float(sums[i, 2]),
+                        "length": int(lengths[i]),
+                        "critic_loss": critic_loss,
+                        "actor_loss": actor_loss,
+                        "updates": progress.updates,
+                        "seconds": round(progress.seconds, 3),
+                        **(eval_row if i == n_new - 1 else {}),
+                    }
+                )
+            metrics.append(rows)
+            wandb_run.log(rows)
+            progress.rows += len(rows)
+            if progress.iteration % protocol.checkpoint_every == 0 or final:
+                _atomic_save(
+                    {
+                        "config": config,
+                        "loss": agent.loss.state_dict(),
+                        "optimizers": [opt.state_dict() for opt in optimizers],
+                        "buffer": buffer.state_dict(),
+                        "rng": {
+                            "torch": torch.get_rng_state(),
+                            "env": env.get_rng_state(),
+                            "cuda": torch.cuda.get_rng_state(device) if device.type == "cuda" else None,
+                        },
+                        "progress": asdict(progress),
+                    },
+                    checkpoint_path,
+                )
+            bar.update(min(n_new, protocol.total_episodes - bar.n))
+            last_eval = progress.evaluations[-1]["eval_return_mean"] if progress.evaluations else float("nan")
+            bar.set_postfix(
+                eval=f"{last_eval:.1f}",
+                fps=f"{data.numel() / (time.perf_counter() - t0 + 1e-9):.0f}",
+                updates=progress.updates,
+            )
+            if final:
+                break
+    finally:
+        bar.close()
+        collector.shutdown()
+        wandb_run.close()
+
+    summary = {
+        "env": config["env"].get("name"),
+        "agent": agent_name,
+        "seed": seed,
+        "episodes": progress.episodes,
+        "frames": progress.frames,
+        "updates": progress.updates,
+        "seconds": round(progress.seconds, 2),
+        "random_return": progress.random_return,
+        "first_eval_return": progress.evaluations[0]["eval_return_mean"] if progress.evaluations else None,
+        "final_eval_return": progress.evaluations[-1]["eval_return_mean"] if progress.evaluations else None,
+        "evaluations": progress.evaluations,
+        "protocol": asdict(protocol),
+    }
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
