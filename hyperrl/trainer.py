@@ -14,6 +14,7 @@ import logging
 import math
 import os
 import time
+import uuid
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -241,10 +242,9 @@ class WandbRun:
         if mode == "disabled":
             return
         os.environ.setdefault("WANDB_SILENT", "true")
-        import wandb
         from torchrl.record.loggers.wandb import WandbLogger
 
-        self.id = run_id or wandb.util.generate_id()
+        self.id = run_id or uuid.uuid4().hex[:8]
         self.logger = WandbLogger(
             exp_name=run_dir.name,
             offline=mode == "offline",
@@ -412,7 +412,7 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path) -> dict[str,
             )
             n_new = sums.shape[0]
             critic_losses, actor_losses = [], []
-            if progress.iteration >= warmup_iterations and len(buffer) >= protocol.batch_size:
+            if progress.iteration > warmup_iterations and len(buffer) >= protocol.batch_size:
                 for _ in range(protocol.updates_per_episode * n_new):
                     progress.updates += 1
                     c, a = _update(
