@@ -124,9 +124,20 @@ def test_bad_input_fails_in_one_line(tmp_path, args, message):
     assert not (tmp_path / "metrics.csv").exists()
 
 
-def test_multirun_sweep_writes_one_folder_per_seed(tmp_path):
+@pytest.mark.parametrize(
+    "launcher",
+    [[], ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "torch_threads=1"]],
+    ids=["sequential", "joblib"],
+)
+def test_multirun_sweep_writes_one_folder_per_seed(tmp_path, launcher):
     result = run_cli(
-        "protocol=smoke", "agent=td3", "seed=0,1", "logger.progress=false", f"hydra.sweep.dir={tmp_path}", "-m"
+        "protocol=smoke",
+        "agent=td3",
+        "seed=0,1",
+        "logger.progress=false",
+        f"hydra.sweep.dir={tmp_path}",
+        *launcher,
+        "-m",
     )
     assert result.returncode == 0, result.stderr[-2000:]
     summaries = sorted(tmp_path.rglob("summary.json"))
