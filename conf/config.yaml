@@ -7,7 +7,7 @@ defaults:
 
 seed: 0
 device: auto          # auto | cpu | cuda | cuda:1 ...
-torch_threads: null   # e.g. 1 when several runs share a machine (joblib sweeps)
+torch_threads: 1      # intra-op threads on CPU; measured: 2 threads are 5-10x slower once another process shares 2 cores
 resume: false         # true: continue from checkpoint.pt in hydra.run.dir
 
 logger:

@@ -11,27 +11,12 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
+from smoke_config import ROOT, make_cfg
 
 from hyperrl.trainer import METRIC_COLUMNS, episode_sums, train
 
-ROOT = Path(__file__).resolve().parents[1]
 AGENTS = ["hyperl", "td3", "td3_huber", "td3_2layers", "td3_nomu"]
 ENVS = ["gyre", "gyre_param", "ks", "ks_param"]
-
-
-def make_cfg(*overrides: str):
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        return compose(
-            "config",
-            overrides=[
-                "protocol=smoke",
-                "logger.wandb.mode=disabled",
-                "logger.progress=false",
-                "device=cpu",
-                *overrides,
-            ],
-        )
 
 
 @pytest.mark.parametrize("env", ENVS)

@@ -7,25 +7,9 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
+from smoke_config import make_cfg
 
 import hyperrl.trainer as trainer
-
-CONF = str(Path(__file__).resolve().parents[1] / "conf")
-
-
-def make_cfg(*overrides: str):
-    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
-        return compose(
-            "config",
-            overrides=[
-                "protocol=smoke",
-                "logger.wandb.mode=disabled",
-                "logger.progress=false",
-                "device=cpu",
-                *overrides,
-            ],
-        )
 
 
 def read_rows(path: Path) -> list[dict[str, str]]:

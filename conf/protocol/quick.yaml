@@ -2,7 +2,7 @@
 # Minutes on a 2-core CPU: fewer episodes, collected 10 at a time, and a narrower hypernetwork.
 protocol:
   name: quick
-  total_episodes: 150
+  total_episodes: 200
   warmup_episodes: 10
   eval_every: 20
   eval_episodes: 10
