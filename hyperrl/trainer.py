@@ -369,7 +369,10 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path) -> dict[str,
     progress.wandb_id = wandb_run.id
     metrics = MetricsCSV(run_dir / METRICS, keep_rows=progress.rows if checkpoint else None)
     if progress.random_return is None:
-        progress.random_return = float(evaluate(eval_env, None, seed + 10_000)["return"].mean())
+        # Its own RNG stream: the same random-policy reference for every agent, and no effect on training.
+        with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
+            torch.manual_seed(seed + 20_000)
+            progress.random_return = float(evaluate(eval_env, None, seed + 10_000)["return"].mean())
     train_env = TransformedEnv(env, InitTracker())
     collector = Collector(
         train_env,
