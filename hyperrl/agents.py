@@ -39,7 +39,7 @@ class AgentConfig:
     exploration_sigma: float = 0.1
     policy_noise: float = 0.2  # target policy smoothing, absolute action units
     noise_clip: float = 0.5
-    deactivate_vmap: bool = True  # measured faster on CPU for both architectures (benchmarks/updates.py)
+    deactivate_vmap: bool = True  # hyperl: 1.09-1.14x faster on CPU; MLPs: a tie (benchmarks/updates.py)
 
     @classmethod
     def from_mapping(cls, base: AgentConfig, overrides: Mapping[str, Any] | None) -> AgentConfig:
@@ -117,9 +117,11 @@ class Agent:
         """Adam for the actor (and its hypernetwork) and for both critics."""
         actor_params = list(self.loss.actor_network_params.flatten_keys().values())
         critic_params = list(self.loss.qvalue_network_params.flatten_keys().values())
+        # The fused kernel: +18-28% hyperl updates/s on CPU (benchmarks/updates.py), same maths.
+        fused = all(p.dtype in (torch.float32, torch.float64) for p in actor_params + critic_params)
         return (
-            torch.optim.Adam(actor_params, lr=self.config.actor_lr),
-            torch.optim.Adam(critic_params, lr=self.config.critic_lr),
+            torch.optim.Adam(actor_params, lr=self.config.actor_lr, fused=fused),
+            torch.optim.Adam(critic_params, lr=self.config.critic_lr, fused=fused),
         )
 
 

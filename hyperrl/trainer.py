@@ -177,10 +177,10 @@ def evaluate(env: ParametricEnv, policy, seed: int) -> dict[str, torch.Tensor]:
         rollout = env.rollout(max_steps, policy, break_when_any_done=False)
     done = rollout["next", "done"].squeeze(-1)
     alive = (torch.cumsum(done.int(), dim=1) - done.int()) == 0  # up to and including the first done
-    mask = alive.to(rollout["next", "reward"].dtype)
-    returns = (rollout["next", "reward"].squeeze(-1) * mask).sum(1)
-    state_cost = (rollout["next", "state_cost"].squeeze(-1) * mask).sum(1)
-    return {"return": returns, "state_cost": state_cost, "length": mask.sum(1)}
+    reward, state_cost = rollout["next", "reward"].squeeze(-1), rollout["next", "state_cost"].squeeze(-1)
+    returns = torch.where(alive, reward, torch.zeros_like(reward)).sum(1)
+    state_cost = torch.where(alive, state_cost, torch.zeros_like(state_cost)).sum(1)
+    return {"return": returns, "state_cost": state_cost, "length": alive.sum(1)}
 
 
 # ---------------------------------------------------------------------------- persistence

@@ -96,13 +96,16 @@ class KSSolver:
         self.wavenumbers = k.to(dtype)
         self.linear_rates = lin.to(dtype)
         # The stages below fold the nonlinear factor G = -ik/2 into the ETDRK4 weights once, so that a
-        # step is 8 FFTs and ~24 fused multiply-adds instead of ~47 elementwise ops (+15-25% env-steps/s).
+        # step is 8 FFTs and a few dozen fused multiply-adds (+15-25% env-steps/s over the textbook form).
         E, E2, Q, f1, f2, f3 = coeffs
         G = -0.5j * k_deriv
         self._E, self._E2 = E.to(cdtype), E2.to(cdtype)
-        self._Q = Q.to(cdtype)
+        self._Q, self._f1, self._f2x4, self._f3 = (c.to(cdtype) for c in (Q, f1, 4 * f2, f3))
         self._QG, self._f1G, self._f2G2, self._f3G = ((c * G).to(cdtype) for c in (Q, f1, 2 * f2, f3))
-        self._f_sum = (f1 + 4 * f2 + f3).to(cdtype)  # weight of the forcing, constant over the step
+        self._k_shift = k_deriv.to(dtype)
+        no_mean = torch.ones_like(k)
+        no_mean[0] = 0.0
+        self._no_mean = no_mean.to(cdtype)
 
     # ------------------------------------------------------------------ helpers
     def forcing(self, actions: torch.Tensor, nu: torch.Tensor | float) -> torch.Tensor:
@@ -125,27 +128,46 @@ class KSSolver:
             raise ValueError(f"KSSolver: state must have last dimension {self.n_points}, got shape {tuple(y.shape)}")
 
     def _square_hat(self, v: torch.Tensor) -> torch.Tensor:
-        u = torch.fft.irfft(v, n=self.n_points, dim=-1)
+        """``rfft(w^2)`` of the zero-mean part ``w``: the mean's advection is done exactly, by the frame."""
+        u = torch.fft.irfft(v * self._no_mean, n=self.n_points, dim=-1)
         return torch.fft.rfft(u * u, dim=-1)
 
-    def _step_spectral(self, v: torch.Tensor, QF: torch.Tensor, FF: torch.Tensor) -> torch.Tensor:
-        """One Cox–Matthews ETDRK4 step; ``N(v) = G * rfft(s^2) + F`` with ``F`` the forcing spectrum.
+    def _phase(self, shift: torch.Tensor) -> torch.Tensor:
+        """``exp(i k X)``: the Fourier factor of a translation by ``X`` (``(...,)``)."""
+        angle = shift[..., None] * self._k_shift
+        return torch.polar(torch.ones_like(angle), angle)
 
-        ``QF = Q F`` and ``FF = (f1 + 4 f2 + f3) F`` carry the (constant) forcing through the stages.
+    def _step_spectral(self, v: torch.Tensor, F: torch.Tensor, mean_rate: torch.Tensor) -> torch.Tensor:
+        """One Cox–Matthews ETDRK4 step in the frame that moves with the spatial mean.
+
+        With ``s = c(t) + w``, the mean obeys ``dc/dt = mean(f)`` exactly (the nonlinear term has zero
+        mean) and ``w`` is advected by ``c``. In the frame ``x' = x - X(t)``, ``X = c0 t + mean(f) t^2 / 2``,
+        that advection disappears and the forcing becomes ``exp(i k X(t)) F``, evaluated at each stage's
+        time. Without this, ETDRK4 at dt = 0.1 goes unstable once |c| exceeds about 15 (a policy that
+        saturates the actuators gets there), while the physical solution is merely translated.
         """
+        h = self.dt
+        c0 = v[..., 0].real / self.n_points
+        p_mid = self._phase(c0 * (h / 2) + mean_rate * (h * h / 8))
+        p_end = self._phase(c0 * h + mean_rate * (h * h / 2))
+        F_mid, F_end = p_mid * F, p_end * F
+        QF0, QF_mid = self._Q * F, self._Q * F_mid
         QG = self._QG
         w0 = self._square_hat(v)
-        e2v = torch.addcmul(QF, self._E2, v)
-        a = torch.addcmul(e2v, QG, w0)
+        e2v = self._E2 * v
+        a = torch.addcmul(e2v + QF0, QG, w0)
         wa = self._square_hat(a)
-        b = torch.addcmul(e2v, QG, wa)
+        b = torch.addcmul(e2v + QF_mid, QG, wa)
         wb = self._square_hat(b)
-        c = torch.addcmul(torch.addcmul(QF, self._E2, a), QG, 2 * wb - w0)
+        c = torch.addcmul(torch.addcmul(2 * QF_mid - QF0, self._E2, a), QG, 2 * wb - w0)
         wc = self._square_hat(c)
-        out = torch.addcmul(FF, self._E, v)
+        out = torch.addcmul(self._f1 * F, self._E, v)
+        out = torch.addcmul(out, self._f2x4, F_mid)
+        out = torch.addcmul(out, self._f3, F_end)
         out = torch.addcmul(out, self._f1G, w0)
         out = torch.addcmul(out, self._f2G2, wa + wb)
-        return torch.addcmul(out, self._f3G, wc)
+        out = torch.addcmul(out, self._f3G, wc)
+        return out * p_end.conj()  # back to the fixed frame (k = 0 has phase 1)
 
     # ------------------------------------------------------------------ public API
     def step(self, y0: torch.Tensor, actions: torch.Tensor, nu: torch.Tensor | float) -> torch.Tensor:
@@ -156,10 +178,10 @@ class KSSolver:
         """Advance ``n_steps`` steps of ``dt`` with the forcing held constant, staying in Fourier space."""
         self._check_state(y0)
         forcing_hat = torch.fft.rfft(self.forcing(actions, nu), dim=-1)
-        QF, FF = self._Q * forcing_hat, self._f_sum * forcing_hat
+        mean_rate = forcing_hat[..., 0].real / self.n_points
         v = torch.fft.rfft(y0.to(self.dtype), dim=-1)
         for _ in range(int(n_steps)):
-            v = self._step_spectral(v, QF, FF)
+            v = self._step_spectral(v, forcing_hat, mean_rate)
         return torch.fft.irfft(v, n=self.n_points, dim=-1)
 
 

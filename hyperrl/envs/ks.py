@@ -141,7 +141,9 @@ class KSEnv(ParametricEnv):
         state_cost = torch.mean((self._y - y_ref[:, None]) ** 2, dim=-1)
         action_cost = self.alpha * torch.mean(action**2, dim=-1)
         y_next = self.solver.advance(self._y, action, nu, self.frame_skip)
-        diverged = ~torch.isfinite(y_next.sum(dim=-1))  # a NaN or inf anywhere makes the row sum non-finite
+        # Also catch states so large that the next state cost would overflow: a NaN or inf anywhere (or
+        # an overflowing square) makes the row's sum of squares non-finite.
+        diverged = ~torch.isfinite((y_next * y_next).sum(dim=-1))
         if diverged.any():
             warnings.warn(
                 f"KSEnv: the state of {int(diverged.sum())} environment(s) became non-finite; "
