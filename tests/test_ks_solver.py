@@ -236,3 +236,22 @@ def test_step_rejects_wrong_shapes():
         solver.step(torch.zeros(N, dtype=F64), torch.zeros(7, dtype=F64), 0.0)
     with pytest.raises(ValueError, match="state must have last dimension 64"):
         solver.step(torch.zeros(N + 1, dtype=F64), torch.zeros(8, dtype=F64), 0.0)
+
+
+@pytest.mark.parametrize("c", [0.7, 30.0])
+def test_galilean_invariance_and_stability_at_large_mean(c):
+    """s(x, t) = c + w(x - c t, t) solves KS whenever w does: a large mean only translates the state.
+
+    A saturating policy can push the mean to ~50 within an episode; the solver must stay stable there
+    (the reference CNAB2 scheme needs 15 substeps for that).
+    """
+    solver = KSSolver(dtype=torch.float64)
+    x = solver.x
+    w0 = torch.cos(2 * math.pi * x / solver.length) + 0.3 * torch.sin(6 * math.pi * x / solver.length)
+    no_action = torch.zeros(8, dtype=torch.float64)
+    n_steps, t = 200, 200 * solver.dt
+    w = solver.advance(w0, no_action, 0.0, n_steps)
+    s = solver.advance(w0 + c, no_action, 0.0, n_steps)
+    k = 2 * math.pi / solver.length * torch.arange(33, dtype=torch.float64)
+    shifted = torch.fft.irfft(torch.fft.rfft(w) * torch.exp(-1j * k * c * t), n=64)
+    torch.testing.assert_close(s - c, shifted, rtol=0, atol=1e-6)
