@@ -80,6 +80,8 @@ class KSSolver:
         dist = torch.remainder(x[None, :] - centres[:, None], self.length)
         dist = torch.minimum(dist, self.length - dist)  # periodic distance
         actuators = 0.5 * torch.exp(-((dist / self.actuator_width) ** 2))
+        # Tails below 1e-30 would be float32 denormals, which slow every product with them on CPU.
+        actuators = torch.where(actuators < 1e-30, torch.zeros_like(actuators), actuators)
         nu_shape = torch.cos(4 * math.pi * x / self.length)
 
         k = 2 * math.pi / self.length * torch.arange(self.n_points // 2 + 1, **f64)
@@ -102,6 +104,7 @@ class KSSolver:
         self._E, self._E2 = E.to(cdtype), E2.to(cdtype)
         self._Q, self._f1, self._f2x4, self._f3 = (c.to(cdtype) for c in (Q, f1, 4 * f2, f3))
         self._QG, self._f1G, self._f2G2, self._f3G = ((c * G).to(cdtype) for c in (Q, f1, 2 * f2, f3))
+        self._negQG = -self._QG
         self._k_shift = k_deriv.to(dtype)
         no_mean = torch.ones_like(k)
         no_mean[0] = 0.0
@@ -128,46 +131,48 @@ class KSSolver:
             raise ValueError(f"KSSolver: state must have last dimension {self.n_points}, got shape {tuple(y.shape)}")
 
     def _square_hat(self, v: torch.Tensor) -> torch.Tensor:
-        """``rfft(w^2)`` of the zero-mean part ``w``: the mean's advection is done exactly, by the frame."""
-        u = torch.fft.irfft(v * self._no_mean, n=self.n_points, dim=-1)
+        u = torch.fft.irfft(v, n=self.n_points, dim=-1)
         return torch.fft.rfft(u * u, dim=-1)
 
-    def _phase(self, shift: torch.Tensor) -> torch.Tensor:
-        """``exp(i k X)``: the Fourier factor of a translation by ``X`` (``(...,)``)."""
-        angle = shift[..., None] * self._k_shift
-        return torch.polar(torch.ones_like(angle), angle)
+    def _phases(self, shifts: torch.Tensor) -> torch.Tensor:
+        """``exp(i k X)`` for translations ``X`` (``(m, ...)``): the Fourier factors of a shift by ``X``.
 
-    def _step_spectral(self, v: torch.Tensor, F: torch.Tensor, mean_rate: torch.Tensor) -> torch.Tensor:
-        """One Cox–Matthews ETDRK4 step in the frame that moves with the spatial mean.
-
-        With ``s = c(t) + w``, the mean obeys ``dc/dt = mean(f)`` exactly (the nonlinear term has zero
-        mean) and ``w`` is advected by ``c``. In the frame ``x' = x - X(t)``, ``X = c0 t + mean(f) t^2 / 2``,
-        that advection disappears and the forcing becomes ``exp(i k X(t)) F``, evaluated at each stage's
-        time. Without this, ETDRK4 at dt = 0.1 goes unstable once |c| exceeds about 15 (a policy that
-        saturates the actuators gets there), while the physical solution is merely translated.
+        ``complex(cos, sin)`` in one call for all shifts: 4x faster on CPU than ``torch.polar``.
         """
+        angle = shifts[..., None] * self._k_shift
+        return torch.complex(torch.cos(angle), torch.sin(angle))
+
+    def _step_spectral(self, w: torch.Tensor, mean: torch.Tensor, mean_rate: torch.Tensor, forcing: tuple):
+        """One Cox–Matthews ETDRK4 step of ``s = mean + w`` in the frame that moves with the mean.
+
+        The spatial mean obeys ``d mean/dt = mean(f)`` exactly (the nonlinear term has zero mean), and
+        the zero-mean part ``w`` (``w[..., 0] = 0``) is advected by it. In the frame
+        ``x' = x - X(t)``, ``X = mean0 t + mean(f) t^2 / 2``, that advection disappears and the forcing
+        turns into ``exp(i k X(t)) F``, evaluated at each stage's time. Without this, ETDRK4 at dt = 0.1
+        goes unstable once |mean| exceeds about 15 (a policy saturating the actuators gets there), while
+        the physical solution is merely translated (Galilean invariance).
+        """
+        QF, negQF, f1F, f2x4F, f3F = forcing
         h = self.dt
-        c0 = v[..., 0].real / self.n_points
-        p_mid = self._phase(c0 * (h / 2) + mean_rate * (h * h / 8))
-        p_end = self._phase(c0 * h + mean_rate * (h * h / 2))
-        F_mid, F_end = p_mid * F, p_end * F
-        QF0, QF_mid = self._Q * F, self._Q * F_mid
-        QG = self._QG
-        w0 = self._square_hat(v)
-        e2v = self._E2 * v
-        a = torch.addcmul(e2v + QF0, QG, w0)
+        p_mid, p_end = self._phases(
+            torch.stack((mean * (h / 2) + mean_rate * (h * h / 8), mean * h + mean_rate * (h * h / 2)))
+        )
+        QF_mid = p_mid * QF
+        w0 = self._square_hat(w)
+        a = torch.addcmul(torch.addcmul(QF, self._E2, w), self._QG, w0)
         wa = self._square_hat(a)
-        b = torch.addcmul(e2v + QF_mid, QG, wa)
+        b = torch.addcmul(torch.addcmul(QF_mid, self._E2, w), self._QG, wa)
         wb = self._square_hat(b)
-        c = torch.addcmul(torch.addcmul(2 * QF_mid - QF0, self._E2, a), QG, 2 * wb - w0)
+        c = torch.addcmul(torch.add(negQF, QF_mid, alpha=2), self._E2, a)  # E2 a + Q (2 F_mid - F)
+        c = torch.addcmul(c, self._negQG, torch.add(w0, wb, alpha=-2))  # + QG (2 wb - w0)
         wc = self._square_hat(c)
-        out = torch.addcmul(self._f1 * F, self._E, v)
-        out = torch.addcmul(out, self._f2x4, F_mid)
-        out = torch.addcmul(out, self._f3, F_end)
+        out = torch.addcmul(f1F, self._E, w)
+        out = torch.addcmul(out, p_mid, f2x4F)
+        out = torch.addcmul(out, p_end, f3F)
         out = torch.addcmul(out, self._f1G, w0)
         out = torch.addcmul(out, self._f2G2, wa + wb)
         out = torch.addcmul(out, self._f3G, wc)
-        return out * p_end.conj()  # back to the fixed frame (k = 0 has phase 1)
+        return out * p_end.conj(), mean + mean_rate * h  # back to the fixed frame
 
     # ------------------------------------------------------------------ public API
     def step(self, y0: torch.Tensor, actions: torch.Tensor, nu: torch.Tensor | float) -> torch.Tensor:
@@ -179,10 +184,15 @@ class KSSolver:
         self._check_state(y0)
         forcing_hat = torch.fft.rfft(self.forcing(actions, nu), dim=-1)
         mean_rate = forcing_hat[..., 0].real / self.n_points
+        F = forcing_hat * self._no_mean
+        QF = self._Q * F
+        forcing = (QF, -QF, self._f1 * F, self._f2x4 * F, self._f3 * F)
         v = torch.fft.rfft(y0.to(self.dtype), dim=-1)
+        mean = v[..., 0].real / self.n_points
+        w = v * self._no_mean
         for _ in range(int(n_steps)):
-            v = self._step_spectral(v, forcing_hat, mean_rate)
-        return torch.fft.irfft(v, n=self.n_points, dim=-1)
+            w, mean = self._step_spectral(w, mean, mean_rate, forcing)
+        return torch.fft.irfft(w, n=self.n_points, dim=-1) + mean[..., None]
 
 
 def _etdrk4_coefficients(lin: torch.Tensor, dt: float, contour_points: int) -> tuple[torch.Tensor, ...]:
