@@ -689,8 +689,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument(
         "--adam",
         choices=list(ADAM),
-        default="default",
-        help="Adam implementation for BOTH implementations in the main table (default: torch's)",
+        default="fused",
+        help="Adam implementation for BOTH implementations in the main table (default: fused, as agent.optimizers())",
     )
     parser.add_argument(
         "--malloc-tune",
@@ -778,7 +778,8 @@ def main(argv: list[str] | None = None) -> int:
             agent = new_agent(a, envs[s], args, device)
             plain = PlainTD3.from_agent(agent, env_dims(envs[s]), adam_kwargs=ADAM[args.adam])
             delay = int(agent.config.policy_delay)
-            optimizers = agent.optimizers() if args.adam == "default" else adam_optimizers(agent, **ADAM[args.adam])
+            # The same Adam on both sides (agent.optimizers() ships the fused one), so the ratio is TorchRL's cost.
+            optimizers = adam_optimizers(agent, **ADAM[args.adam])
             ours = Candidate("hyperrl", hyperrl_cycle(agent, optimizers, batches[s]), delay)
             ref = Candidate("plain torch", plain_cycle(plain, batch_tensors(batches[s]), delay), delay)
             warm_up([ours, ref], args.warmup, device)

@@ -109,6 +109,14 @@ class KSSolver:
         no_mean = torch.ones_like(k)
         no_mean[0] = 0.0
         self._no_mean = no_mean.to(cdtype)
+        # The forcing enters the stages only through five weighted spectra of its zero-mean part; they are
+        # linear in (actions, nu), so one complex matmul per call gives all five (no FFT of the forcing).
+        weights = torch.stack((Q, -Q, f1, 4 * f2, f3))[:, None, :] * no_mean  # (5, 1, K)
+        actuator_hat = torch.fft.rfft(actuators, dim=-1)  # (n_actuators, K)
+        nu_hat = torch.fft.rfft(nu_shape, dim=-1)
+        self._forcing_weights = (weights * actuator_hat).permute(1, 0, 2).reshape(self.n_actuators, -1).to(cdtype)
+        self._nu_weights = (weights[:, 0, :] * nu_hat).reshape(-1).to(cdtype)
+        self._actuator_means = actuators.mean(dim=-1).to(dtype)  # d mean / dt per unit action
 
     # ------------------------------------------------------------------ helpers
     def forcing(self, actions: torch.Tensor, nu: torch.Tensor | float) -> torch.Tensor:
@@ -142,21 +150,19 @@ class KSSolver:
         angle = shifts[..., None] * self._k_shift
         return torch.complex(torch.cos(angle), torch.sin(angle))
 
-    def _step_spectral(self, w: torch.Tensor, mean: torch.Tensor, mean_rate: torch.Tensor, forcing: tuple):
-        """One Cox–Matthews ETDRK4 step of ``s = mean + w`` in the frame that moves with the mean.
+    def _step_spectral(
+        self, w: torch.Tensor, p_mid: torch.Tensor, p_end: torch.Tensor, forcing: tuple[torch.Tensor, ...]
+    ) -> torch.Tensor:
+        """One Cox–Matthews ETDRK4 step of the zero-mean part ``w`` in the frame moving with the mean.
 
         The spatial mean obeys ``d mean/dt = mean(f)`` exactly (the nonlinear term has zero mean), and
         the zero-mean part ``w`` (``w[..., 0] = 0``) is advected by it. In the frame
         ``x' = x - X(t)``, ``X = mean0 t + mean(f) t^2 / 2``, that advection disappears and the forcing
-        turns into ``exp(i k X(t)) F``, evaluated at each stage's time. Without this, ETDRK4 at dt = 0.1
-        goes unstable once |mean| exceeds about 15 (a policy saturating the actuators gets there), while
-        the physical solution is merely translated (Galilean invariance).
+        turns into ``exp(i k X(t)) F``, evaluated at each stage's time (``p_mid``, ``p_end``). Without
+        this, ETDRK4 at dt = 0.1 goes unstable once |mean| exceeds about 15 (a policy saturating the
+        actuators gets there), while the physical solution is merely translated (Galilean invariance).
         """
         QF, negQF, f1F, f2x4F, f3F = forcing
-        h = self.dt
-        p_mid, p_end = self._phases(
-            torch.stack((mean * (h / 2) + mean_rate * (h * h / 8), mean * h + mean_rate * (h * h / 2)))
-        )
         QF_mid = p_mid * QF
         w0 = self._square_hat(w)
         a = torch.addcmul(torch.addcmul(QF, self._E2, w), self._QG, w0)
@@ -172,7 +178,7 @@ class KSSolver:
         out = torch.addcmul(out, self._f1G, w0)
         out = torch.addcmul(out, self._f2G2, wa + wb)
         out = torch.addcmul(out, self._f3G, wc)
-        return out * p_end.conj(), mean + mean_rate * h  # back to the fixed frame
+        return out * p_end.conj()  # back to the fixed frame
 
     # ------------------------------------------------------------------ public API
     def step(self, y0: torch.Tensor, actions: torch.Tensor, nu: torch.Tensor | float) -> torch.Tensor:
@@ -182,17 +188,29 @@ class KSSolver:
     def advance(self, y0: torch.Tensor, actions: torch.Tensor, nu: torch.Tensor | float, n_steps: int) -> torch.Tensor:
         """Advance ``n_steps`` steps of ``dt`` with the forcing held constant, staying in Fourier space."""
         self._check_state(y0)
-        forcing_hat = torch.fft.rfft(self.forcing(actions, nu), dim=-1)
-        mean_rate = forcing_hat[..., 0].real / self.n_points
-        F = forcing_hat * self._no_mean
-        QF = self._Q * F
-        forcing = (QF, -QF, self._f1 * F, self._f2x4 * F, self._f3 * F)
+        if actions.shape[-1] != self.n_actuators:
+            raise ValueError(
+                f"KSSolver: actions must have last dimension {self.n_actuators}, got shape {tuple(actions.shape)}"
+            )
+        actions = actions.to(self.dtype)
+        nu = torch.as_tensor(nu, dtype=self.dtype, device=self.device)
+        K = self.n_points // 2 + 1
+        weighted = actions.to(self._forcing_weights.dtype) @ self._forcing_weights - nu[..., None] * self._nu_weights
+        forcing = weighted.unflatten(-1, (5, K)).unbind(-2)  # Q F, -Q F, f1 F, 4 f2 F, f3 F
+        mean_rate = actions @ self._actuator_means
         v = torch.fft.rfft(y0.to(self.dtype), dim=-1)
         mean = v[..., 0].real / self.n_points
         w = v * self._no_mean
-        for _ in range(int(n_steps)):
-            w, mean = self._step_spectral(w, mean, mean_rate, forcing)
-        return torch.fft.irfft(w, n=self.n_points, dim=-1) + mean[..., None]
+        # Shifts of each step's frame at its mid and end points, for all steps at once.
+        h, n = self.dt, int(n_steps)
+        step_means = mean + mean_rate * (h * torch.arange(n, dtype=self.dtype, device=self.device)[:, None]).reshape(
+            (n,) + (1,) * mean.dim()
+        )
+        shifts = torch.stack((step_means * (h / 2) + mean_rate * (h * h / 8), step_means * h + mean_rate * (h * h / 2)))
+        phases = self._phases(shifts)  # (2, n, ..., K)
+        for j in range(n):
+            w = self._step_spectral(w, phases[0, j], phases[1, j], forcing)
+        return torch.fft.irfft(w, n=self.n_points, dim=-1) + (mean + mean_rate * (h * n))[..., None]
 
 
 def _etdrk4_coefficients(lin: torch.Tensor, dt: float, contour_points: int) -> tuple[torch.Tensor, ...]:
