@@ -114,8 +114,10 @@ class KSSolver:
         weights = torch.stack((Q, -Q, f1, 4 * f2, f3))[:, None, :] * no_mean  # (5, 1, K)
         actuator_hat = torch.fft.rfft(actuators, dim=-1)  # (n_actuators, K)
         nu_hat = torch.fft.rfft(nu_shape, dim=-1)
-        self._forcing_weights = (weights * actuator_hat).permute(1, 0, 2).reshape(self.n_actuators, -1).to(cdtype)
-        self._nu_weights = (weights[:, 0, :] * nu_hat).reshape(-1).to(cdtype)
+        # Stored as real (re, im) pairs: a real matmul is far faster on CPU than complex arithmetic.
+        forcing_weights = (weights * actuator_hat).permute(1, 0, 2)  # (n_actuators, 5, K)
+        self._forcing_weights = torch.view_as_real(forcing_weights).reshape(self.n_actuators, -1).to(dtype)
+        self._nu_weights = torch.view_as_real(weights[:, 0, :] * nu_hat).reshape(-1).to(dtype)
         self._actuator_means = actuators.mean(dim=-1).to(dtype)  # d mean / dt per unit action
 
     # ------------------------------------------------------------------ helpers
@@ -195,8 +197,8 @@ class KSSolver:
         actions = actions.to(self.dtype)
         nu = torch.as_tensor(nu, dtype=self.dtype, device=self.device)
         K = self.n_points // 2 + 1
-        weighted = actions.to(self._forcing_weights.dtype) @ self._forcing_weights - nu[..., None] * self._nu_weights
-        forcing = weighted.unflatten(-1, (5, K)).unbind(-2)  # Q F, -Q F, f1 F, 4 f2 F, f3 F
+        weighted = torch.addcmul(actions @ self._forcing_weights, nu[..., None], self._nu_weights, value=-1)
+        forcing = torch.view_as_complex(weighted.unflatten(-1, (5, K, 2))).unbind(-2)  # QF, -QF, f1F, 4f2F, f3F
         mean_rate = actions @ self._actuator_means
         v = torch.fft.rfft(y0.to(self.dtype), dim=-1)
         mean = v[..., 0].real / self.n_points
