@@ -74,15 +74,15 @@ class ConfigError(ValueError):
 class Protocol:
     """How long to train and how often to evaluate (``conf/protocol/*.yaml``)."""
 
-    name: str = "quick"
+    name: str = "quick"  # the defaults are conf/protocol/quick.yaml's
     total_episodes: int = 200
-    warmup_episodes: int = 20
-    eval_every: int = 40
+    warmup_episodes: int = 10
+    eval_every: int = 20
     eval_episodes: int = 10
     n_envs: int = 10
-    batch_size: int = 256
-    updates_per_episode: int = 100
-    buffer_size: int = 1_000_000
+    batch_size: int = 128
+    updates_per_episode: int = 50
+    buffer_size: int = 200_000
     checkpoint_every: int = 1
     max_steps: int | None = None  # shorter episodes than the env's default (smoke tests)
 
@@ -341,6 +341,7 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path) -> dict[str,
     checkpoint = torch.load(checkpoint_path, map_location=device, weights_only=False) if resume else None
     if checkpoint is not None and _comparable(checkpoint["config"]) != _comparable(config):
         raise ConfigError(f"resume=true: the config differs from the one of the run in {run_dir}")
+    run_dir.mkdir(parents=True, exist_ok=True)
     wandb_run = WandbRun(
         config.get("logger", {}).get("wandb", {}),
         run_dir,
@@ -349,7 +350,6 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path) -> dict[str,
     )
 
     # ---- 2. build the TorchRL pieces
-    run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(config)))
     steps = env.max_steps
     frames_per_batch = protocol.n_envs * steps
