@@ -4,6 +4,8 @@ Importing the package registers the gymnasium ids ``hyperrl/KuramotoSivashinsky-
 ``hyperrl/KuramotoSivashinskyParam-v0``, ``hyperrl/DoubleGyre-v0`` and ``hyperrl/DoubleGyreParam-v0``.
 """
 
+from __future__ import annotations
+
 from hyperrl.envs.gymnasium_env import register_gymnasium_envs
 
 register_gymnasium_envs()

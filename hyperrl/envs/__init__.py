@@ -1,5 +1,7 @@
 """Batched TorchRL environments of the parametric systems. Knows nothing of agents."""
 
+from __future__ import annotations
+
 from hyperrl.envs.base import ParametricEnv
 from hyperrl.envs.gyre import GyreEnv
 from hyperrl.envs.ks import KSEnv
