@@ -7,7 +7,7 @@ in ``conf/agent/``); :func:`build_agent` does the wiring for all of them.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import torch
@@ -56,7 +56,9 @@ class AgentConfig:
         if self.arch not in ("mlp", "hyper"):
             raise ValueError(f"agent config: arch must be 'mlp' or 'hyper', got {self.arch!r}")
         if self.loss_function not in ("l2", "smooth_l1", "l1"):
-            raise ValueError(f"agent config: loss_function must be 'l2' or 'smooth_l1', got {self.loss_function!r}")
+            raise ValueError(
+                f"agent config: loss_function must be 'l2', 'smooth_l1' or 'l1', got {self.loss_function!r}"
+            )
         if not self.hidden or any(int(w) < 1 for w in self.hidden):
             raise ValueError(f"agent config: hidden widths must be positive, got {self.hidden}")
         if self.arch == "hyper" and (not self.embedding or any(int(w) < 1 for w in self.embedding)):
@@ -111,7 +113,6 @@ class Agent:
     critics: list[TensorDictModule]
     loss: TD3Loss
     target_updater: SoftUpdate
-    extras: dict[str, Any] = field(default_factory=dict)
 
     def optimizers(self) -> tuple[torch.optim.Optimizer, torch.optim.Optimizer]:
         """Adam for the actor (and its hypernetwork) and for both critics."""

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import logging
 import math
 import sys
 from collections import defaultdict
@@ -22,7 +21,6 @@ from omegaconf import OmegaConf
 
 __all__ = ["Run", "load_runs", "results_table", "format_markdown", "plot_curves", "main"]
 
-log = logging.getLogger(__name__)
 # The paper's ranking, used to order rows; unknown agents go last, alphabetically.
 AGENT_ORDER = ["hyperl", "td3_huber", "td3", "td3_2layers", "td3_nomu"]
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import csv
 import json
-import logging
 import math
 import os
 import time
@@ -34,7 +33,6 @@ from hyperrl.envs import GyreEnv, KSEnv, ParametricEnv
 
 __all__ = ["ConfigError", "train", "make_env", "evaluate", "episode_sums", "METRIC_COLUMNS", "SYSTEMS"]
 
-log = logging.getLogger(__name__)
 
 SYSTEMS: dict[str, type[ParametricEnv]] = {"ks": KSEnv, "gyre": GyreEnv}
 METRIC_COLUMNS = [
@@ -260,7 +258,7 @@ class WandbRun:
             return
         for row in rows:
             for key, value in row.items():
-                if key != "episode" and isinstance(value, int | float) and value is not None:
+                if key != "episode" and isinstance(value, int | float):
                     self.logger.log_scalar(key, float(value), step=int(row["episode"]))
 
     def close(self) -> None:
@@ -269,7 +267,9 @@ class WandbRun:
 
 
 # ---------------------------------------------------------------------------- the loop
-def _update(agent: Agent, optimizers, batch: TensorDictBase, update_actor: bool) -> tuple[float, float | None]:
+def _update(
+    agent: Agent, optimizers, batch: TensorDictBase, update_actor: bool
+) -> tuple[torch.Tensor, torch.Tensor | None]:
     actor_opt, critic_opt = optimizers
     critic_loss, _ = agent.loss.value_loss(batch)
     critic_opt.zero_grad(set_to_none=True)
@@ -319,6 +319,7 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path) -> dict[str,
         raise ConfigError(f"protocol: {err}") from None
     protocol.validate()
     seed = int(config.get("seed", 0))
+    eval_seed = seed + 10_000  # the evaluation env's own stream, re-seeded before every evaluation
     checkpoint_path = run_dir / CHECKPOINT
     resume = bool(config.get("resume", False))
     if resume and not checkpoint_path.exists():
@@ -331,7 +332,7 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path) -> dict[str,
         eval_env = make_env(
             config["env"],
             batch_size=protocol.eval_episodes,
-            seed=seed + 10_000,
+            seed=eval_seed,
             device=device,
             max_steps=protocol.max_steps,
         )
@@ -372,7 +373,7 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path) -> dict[str,
         # Its own RNG stream: the same random-policy reference for every agent, and no effect on training.
         with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
             torch.manual_seed(seed + 20_000)
-            progress.random_return = float(evaluate(eval_env, None, seed + 10_000)["return"].mean())
+            progress.random_return = float(evaluate(eval_env, None, eval_seed)["return"].mean())
     train_env = TransformedEnv(env, InitTracker())
     collector = Collector(
         train_env,
@@ -435,7 +436,7 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path) -> dict[str,
             crossed = first_episode // protocol.eval_every < progress.episodes // protocol.eval_every
             final = progress.episodes >= protocol.total_episodes
             if n_new and (crossed or final):
-                ev = evaluate(eval_env, agent.actor, seed + 10_000)
+                ev = evaluate(eval_env, agent.actor, eval_seed)
                 eval_row = {
                     "eval_return_mean": float(ev["return"].mean()),
                     "eval_return_std": float(ev["return"].std(unbiased=False)),
@@ -446,15 +447,18 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path) -> dict[str,
             progress.seconds = time.perf_counter() - start
             rows = []
             frames_before = progress.frames - data.numel()
-            for i in range(n_new):
+            frames_at_end = (frames_before + torch.cumsum(lengths, 0)).tolist()
+            for i, ((ret, state_cost, action_cost), length) in enumerate(
+                zip(sums.tolist(), lengths.tolist(), strict=True)
+            ):
                 rows.append(
                     {
                         "episode": first_episode + i + 1,
-                        "frames": frames_before + int(lengths[: i + 1].sum()),
-                        "return": float(sums[i, 0]),
-                        "state_cost": float(sums[i, 1]),
-                        "action_cost": float(sums[i, 2]),
-                        "length": int(lengths[i]),
+                        "frames": frames_at_end[i],
+                        "return": ret,
+                        "state_cost": state_cost,
+                        "action_cost": action_cost,
+                        "length": length,
                         "critic_loss": critic_loss,
                         "actor_loss": actor_loss,
                         "updates": progress.updates,

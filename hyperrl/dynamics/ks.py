@@ -102,7 +102,6 @@ class KSSolver:
         E, E2, Q, f1, f2, f3 = coeffs
         G = -0.5j * k_deriv
         self._E, self._E2 = E.to(cdtype), E2.to(cdtype)
-        self._Q, self._f1, self._f2x4, self._f3 = (c.to(cdtype) for c in (Q, f1, 4 * f2, f3))
         self._QG, self._f1G, self._f2G2, self._f3G = ((c * G).to(cdtype) for c in (Q, f1, 2 * f2, f3))
         self._negQG = -self._QG
         self._k_shift = k_deriv.to(dtype)
@@ -121,14 +120,17 @@ class KSSolver:
         self._actuator_means = actuators.mean(dim=-1).to(dtype)  # d mean / dt per unit action
 
     # ------------------------------------------------------------------ helpers
-    def forcing(self, actions: torch.Tensor, nu: torch.Tensor | float) -> torch.Tensor:
-        """Physical-space forcing ``sum_i a_i psi_i(x) - nu cos(4 pi x / L)``, shape ``(..., N)``."""
+    def _check_inputs(self, actions: torch.Tensor, nu: torch.Tensor | float) -> tuple[torch.Tensor, torch.Tensor]:
         if actions.shape[-1] != self.n_actuators:
             raise ValueError(
                 f"KSSolver: actions must have last dimension {self.n_actuators}, got shape {tuple(actions.shape)}"
             )
-        nu = torch.as_tensor(nu, dtype=self.dtype, device=self.device)
-        return actions.to(self.dtype) @ self.actuators - nu[..., None] * self.nu_profile
+        return actions.to(self.dtype), torch.as_tensor(nu, dtype=self.dtype, device=self.device)
+
+    def forcing(self, actions: torch.Tensor, nu: torch.Tensor | float) -> torch.Tensor:
+        """Physical-space forcing ``sum_i a_i psi_i(x) - nu cos(4 pi x / L)``, shape ``(..., N)``."""
+        actions, nu = self._check_inputs(actions, nu)
+        return actions @ self.actuators - nu[..., None] * self.nu_profile
 
     def to_spectral(self, y: torch.Tensor) -> torch.Tensor:
         return torch.fft.rfft(y, dim=-1)
@@ -190,12 +192,7 @@ class KSSolver:
     def advance(self, y0: torch.Tensor, actions: torch.Tensor, nu: torch.Tensor | float, n_steps: int) -> torch.Tensor:
         """Advance ``n_steps`` steps of ``dt`` with the forcing held constant, staying in Fourier space."""
         self._check_state(y0)
-        if actions.shape[-1] != self.n_actuators:
-            raise ValueError(
-                f"KSSolver: actions must have last dimension {self.n_actuators}, got shape {tuple(actions.shape)}"
-            )
-        actions = actions.to(self.dtype)
-        nu = torch.as_tensor(nu, dtype=self.dtype, device=self.device)
+        actions, nu = self._check_inputs(actions, nu)
         K = self.n_points // 2 + 1
         weighted = torch.addcmul(actions @ self._forcing_weights, nu[..., None], self._nu_weights, value=-1)
         forcing = torch.view_as_complex(weighted.unflatten(-1, (5, K, 2))).unbind(-2)  # QF, -QF, f1F, 4f2F, f3F
@@ -205,9 +202,8 @@ class KSSolver:
         w = v * self._no_mean
         # Shifts of each step's frame at its mid and end points, for all steps at once.
         h, n = self.dt, int(n_steps)
-        step_means = mean + mean_rate * (h * torch.arange(n, dtype=self.dtype, device=self.device)[:, None]).reshape(
-            (n,) + (1,) * mean.dim()
-        )
+        step_start = h * torch.arange(n, dtype=self.dtype, device=self.device).reshape((n,) + (1,) * mean.dim())
+        step_means = mean + mean_rate * step_start
         shifts = torch.stack((step_means * (h / 2) + mean_rate * (h * h / 8), step_means * h + mean_rate * (h * h / 2)))
         phases = self._phases(shifts)  # (2, n, ..., K)
         for j in range(n):

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import logging
-
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
@@ -12,8 +10,6 @@ from torchrl.envs import EnvBase
 from hyperrl.dynamics._checks import check_range, resolve_device
 
 __all__ = ["ParametricEnv"]
-
-log = logging.getLogger(__name__)
 
 
 class ParametricEnv(EnvBase):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import logging
 import math
 import warnings
 
@@ -13,8 +12,6 @@ from hyperrl.dynamics import KSSolver
 from hyperrl.envs.base import ParametricEnv
 
 __all__ = ["KSEnv"]
-
-log = logging.getLogger(__name__)
 
 
 class KSEnv(ParametricEnv):
