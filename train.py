@@ -49,6 +49,9 @@ def main(cfg: DictConfig) -> None:
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
+    if summary.get("skipped"):
+        logging.getLogger("train").info("finished before, skipped: %s", run_dir)
+        return
     logging.getLogger("train").info(
         "done: %s episodes, first eval %.2f, final eval %.2f, random policy %.2f -> %s",
         summary["episodes"],

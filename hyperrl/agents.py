@@ -18,7 +18,7 @@ from torchrl.objectives import SoftUpdate, TD3Loss, ValueEstimators
 
 from hyperrl.nets import hyper_actor, hyper_critic, mlp_actor, mlp_critic
 
-__all__ = ["AgentConfig", "Agent", "AGENTS", "build_agent", "SingleCriticActorTD3Loss"]
+__all__ = ["AgentConfig", "Agent", "AGENTS", "build_agent", "build_actor", "env_dims", "SingleCriticActorTD3Loss"]
 
 
 @dataclass(frozen=True)
@@ -79,6 +79,9 @@ AGENTS: dict[str, AgentConfig] = {
     "td3_huber": AgentConfig(loss_function="smooth_l1"),
     "td3_2layers": AgentConfig(hidden=(256,)),
     "td3_nomu": AgentConfig(use_params=False),
+    # Learning-rate sensitivity rows of the CPU study: each agent with the other's learning rates.
+    "td3_hyperl_lr": AgentConfig(actor_lr=1e-4, critic_lr=3e-4),
+    "hyperl_ref_lr": AgentConfig(arch="hyper", hidden=(256,), loss_function="smooth_l1", actor_lr=1e-6, critic_lr=5e-5),
 }
 
 
@@ -126,28 +129,41 @@ class Agent:
         )
 
 
-def _dims(env: EnvBase) -> tuple[int, int, int]:
+def _net_kwargs(cfg: AgentConfig) -> dict[str, Any]:
+    return dict(hidden=int(cfg.hidden[0]), embedding=tuple(cfg.embedding), blocks_per_stage=cfg.blocks_per_stage)
+
+
+def _context(cfg: AgentConfig, obs_dim: int, params_dim: int) -> tuple[list[str], int]:
+    """The keys an MLP reads and their total width."""
+    keys = ["observation", "params"] if cfg.use_params else ["observation"]
+    return keys, obs_dim + (params_dim if cfg.use_params else 0)
+
+
+def build_actor(cfg: AgentConfig, obs_dim: int, params_dim: int, action_dim: int) -> TensorDictModule:
+    """The deterministic actor of ``cfg``, freshly initialised: ``(observation[, params]) -> action``."""
+    if cfg.arch == "hyper":
+        if not cfg.use_params:
+            raise ValueError("agent config: a hypernetwork agent needs params (use_params=true)")
+        return hyper_actor(obs_dim, params_dim, action_dim, **_net_kwargs(cfg))
+    keys, in_dim = _context(cfg, obs_dim, params_dim)
+    return mlp_actor(keys, in_dim, action_dim, cfg.hidden)
+
+
+def _make_critics(cfg: AgentConfig, obs_dim: int, params_dim: int, action_dim: int) -> list[TensorDictModule]:
+    if cfg.arch == "hyper":
+        return [hyper_critic(obs_dim, params_dim, action_dim, **_net_kwargs(cfg)) for _ in range(2)]
+    keys, in_dim = _context(cfg, obs_dim, params_dim)
+    return [mlp_critic(keys, in_dim + action_dim, cfg.hidden) for _ in range(2)]
+
+
+def env_dims(env: EnvBase) -> tuple[int, int, int]:
+    """``(observation, params, action)`` widths of a parametric env."""
     obs_spec = env.observation_spec
     return (
         obs_spec["observation"].shape[-1],
         obs_spec["params"].shape[-1],
         env.action_spec_unbatched.shape[-1],
     )
-
-
-def _make_nets(cfg: AgentConfig, obs_dim: int, params_dim: int, action_dim: int):
-    if cfg.arch == "hyper":
-        if not cfg.use_params:
-            raise ValueError("agent config: a hypernetwork agent needs params (use_params=true)")
-        kwargs = dict(hidden=int(cfg.hidden[0]), embedding=tuple(cfg.embedding), blocks_per_stage=cfg.blocks_per_stage)
-        actor = hyper_actor(obs_dim, params_dim, action_dim, **kwargs)
-        critics = [hyper_critic(obs_dim, params_dim, action_dim, **kwargs) for _ in range(2)]
-        return actor, critics
-    keys = ["observation", "params"] if cfg.use_params else ["observation"]
-    in_dim = obs_dim + (params_dim if cfg.use_params else 0)
-    actor = mlp_actor(keys, in_dim, action_dim, cfg.hidden)
-    critics = [mlp_critic(keys, in_dim + action_dim, cfg.hidden) for _ in range(2)]
-    return actor, critics
 
 
 def build_agent(
@@ -172,8 +188,8 @@ def build_agent(
     config = cfg if isinstance(cfg, AgentConfig) else AgentConfig.from_mapping(AGENTS[name], cfg)
     config.validate()
     device = torch.device(device) if device is not None else env.device
-    obs_dim, params_dim, action_dim = _dims(env)
-    actor, critics = _make_nets(config, obs_dim, params_dim, action_dim)
+    dims = env_dims(env)
+    actor, critics = build_actor(config, *dims), _make_critics(config, *dims)
     actor, critics = actor.to(device), [c.to(device) for c in critics]
     action_spec = env.action_spec_unbatched.to(device)
 

@@ -24,17 +24,19 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
-from torchrl.envs import ExplorationType, InitTracker, TransformedEnv, set_exploration_type
+from torchrl.envs import InitTracker, TransformedEnv
 from tqdm.auto import tqdm
 
-from hyperrl.agents import AGENTS, Agent, build_agent
+from hyperrl.agents import AGENTS, Agent, build_agent, env_dims
 from hyperrl.dynamics._checks import resolve_device
-from hyperrl.envs import GyreEnv, KSEnv, ParametricEnv
+from hyperrl.envs import SYSTEMS, ParametricEnv
+from hyperrl.envs import make_env as _make_env
+from hyperrl.evaluation import episode_sums, evaluate
+from hyperrl.policy import POLICY_FILE, policy_record, save_policy
 
 __all__ = ["ConfigError", "train", "make_env", "evaluate", "episode_sums", "METRIC_COLUMNS", "SYSTEMS"]
 
 
-SYSTEMS: dict[str, type[ParametricEnv]] = {"ks": KSEnv, "gyre": GyreEnv}
 METRIC_COLUMNS = [
     "episode",
     "frames",
@@ -51,6 +53,7 @@ METRIC_COLUMNS = [
 ]
 CHECKPOINT = "checkpoint.pt"
 METRICS = "metrics.csv"
+SUMMARY = "summary.json"
 # Keys a transition needs for TD3; the rest (costs, init flags) is logged, not stored.
 BUFFER_KEYS = (
     "observation",
@@ -76,7 +79,7 @@ class Protocol:
     total_episodes: int = 200
     warmup_episodes: int = 10
     eval_every: int = 20
-    eval_episodes: int = 10
+    eval_episodes: int = 100
     n_envs: int = 10
     batch_size: int = 128
     updates_per_episode: int = 50
@@ -127,58 +130,11 @@ class Progress:
 def make_env(
     env_cfg: Mapping[str, Any], *, batch_size: int, seed: int, device: torch.device, max_steps: int | None = None
 ) -> ParametricEnv:
-    """Instantiate ``conf/env/*.yaml``: ``system`` picks the class, the other keys are its kwargs."""
-    kwargs = {k: v for k, v in dict(env_cfg).items() if k not in ("name", "system")}
-    kwargs = {k: tuple(v) if isinstance(v, list | tuple) else v for k, v in kwargs.items()}
-    system = env_cfg.get("system")
-    if system not in SYSTEMS:
-        raise ConfigError(f"unknown env system {system!r}; choose one of {sorted(SYSTEMS)}")
-    if max_steps is not None:
-        kwargs["max_steps"] = int(max_steps)
+    """:func:`hyperrl.envs.make_env`, with bad input reported as :class:`ConfigError`."""
     try:
-        return SYSTEMS[system](batch_size=[batch_size], seed=seed, device=device, **kwargs)
-    except TypeError as err:  # an unknown keyword
-        raise ConfigError(f"env {env_cfg.get('name', system)}: {err}") from None
-
-
-def episode_sums(values: torch.Tensor, done: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Per-episode sums of ``values`` ``(n_envs, T, k)`` for episodes that end in this batch.
-
-    Every row starts a fresh episode at ``t = 0`` (the collector resets at each iteration). Returns
-    ``(sums (n_episodes, k), lengths (n_episodes,), end_time (n_episodes,))``, ordered by when the
-    episodes end (then by env index); an unfinished tail at the end of a row is left out.
-    """
-    n_envs, horizon = done.shape
-    running = torch.cumsum(values, dim=1)  # (n, T, k)
-    done_t, done_env = torch.nonzero(done.T, as_tuple=True)  # time-major order
-    order = torch.argsort(done_env * horizon + done_t, stable=True)  # group by env to find predecessors
-    env_sorted, t_sorted = done_env[order], done_t[order]
-    first = torch.ones_like(env_sorted, dtype=torch.bool)
-    first[1:] = env_sorted[1:] != env_sorted[:-1]
-    prev_t = torch.where(first, torch.full_like(t_sorted, -1), torch.roll(t_sorted, 1))
-    end_value = running[env_sorted, t_sorted]
-    start_value = torch.where(first[:, None], torch.zeros_like(end_value), running[env_sorted, prev_t.clamp(min=0)])
-    sums, lengths = end_value - start_value, t_sorted - prev_t
-    back = torch.argsort(order)  # undo the env grouping: back to time-major order
-    return sums[back], lengths[back], t_sorted[back]
-
-
-@torch.no_grad()
-def evaluate(env: ParametricEnv, policy, seed: int) -> dict[str, torch.Tensor]:
-    """One deterministic episode in each of the ``env.batch_size`` envs, the same episodes at every call.
-
-    ``policy=None`` takes uniform random actions (the reference a learning curve must beat).
-    """
-    env.set_seed(seed)
-    max_steps = env.max_steps
-    with set_exploration_type(ExplorationType.DETERMINISTIC):
-        rollout = env.rollout(max_steps, policy, break_when_any_done=False)
-    done = rollout["next", "done"].squeeze(-1)
-    alive = (torch.cumsum(done.int(), dim=1) - done.int()) == 0  # up to and including the first done
-    reward, state_cost = rollout["next", "reward"].squeeze(-1), rollout["next", "state_cost"].squeeze(-1)
-    returns = torch.where(alive, reward, torch.zeros_like(reward)).sum(1)
-    state_cost = torch.where(alive, state_cost, torch.zeros_like(state_cost)).sum(1)
-    return {"return": returns, "state_cost": state_cost, "length": alive.sum(1)}
+        return _make_env(env_cfg, batch_size=batch_size, seed=seed, device=device, max_steps=max_steps)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
 
 
 # ---------------------------------------------------------------------------- persistence
@@ -296,6 +252,18 @@ def _comparable(config: dict[str, Any]) -> dict[str, Any]:
     return {k: config.get(k) for k in ("env", "agent", "protocol", "seed")}
 
 
+def _finished_summary(run_dir: Path, config: dict[str, Any]) -> dict[str, Any] | None:
+    """The summary of a finished run in ``run_dir`` (``None`` if there is none), refusing a foreign one."""
+    summary_path, config_path = run_dir / SUMMARY, run_dir / "config.yaml"
+    if not summary_path.exists():
+        return None
+    if config_path.exists():
+        previous = OmegaConf.to_container(OmegaConf.load(config_path), resolve=True)
+        if _comparable(previous) != _comparable(config):
+            raise ConfigError(f"{run_dir} holds a finished run of another configuration")
+    return json.loads(summary_path.read_text()) | {"skipped": True}
+
+
 def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path) -> dict[str, Any]:
     """Train ``cfg.agent`` on ``cfg.env`` under ``cfg.protocol``, writing everything to ``run_dir``.
 
@@ -321,7 +289,14 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path) -> dict[str,
     seed = int(config.get("seed", 0))
     eval_seed = seed + 10_000  # the evaluation env's own stream, re-seeded before every evaluation
     checkpoint_path = run_dir / CHECKPOINT
-    resume = bool(config.get("resume", False))
+    resume = config.get("resume", False)
+    if resume not in (True, False, "auto"):
+        raise ConfigError(f"resume must be true, false or auto, got {resume!r}")
+    if resume == "auto":  # a study's runs: skip the finished ones, continue the interrupted ones
+        finished = _finished_summary(run_dir, config)
+        if finished is not None:
+            return finished
+        resume = checkpoint_path.exists()
     if resume and not checkpoint_path.exists():
         raise ConfigError(f"resume=true but there is no {CHECKPOINT} in {run_dir}")
     torch.manual_seed(seed)
@@ -470,6 +445,20 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path) -> dict[str,
             wandb_run.log(rows)
             progress.rows += len(rows)
             if progress.iteration % protocol.checkpoint_every == 0 or final:
+                # The policy file first: a kill between the two writes repeats this iteration on resume,
+                # which rewrites it identically, so actor.pt is never older than the checkpoint.
+                save_policy(
+                    policy_record(
+                        agent_name,
+                        agent.config,
+                        agent.actor,
+                        env_dims(env),
+                        config["env"],
+                        seed=seed,
+                        episodes=progress.episodes,
+                    ),
+                    run_dir / POLICY_FILE,
+                )
                 _atomic_save(
                     {
                         "config": config,
@@ -513,5 +502,7 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path) -> dict[str,
         "evaluations": progress.evaluations,
         "protocol": asdict(protocol),
     }
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    tmp = run_dir / (SUMMARY + ".tmp")
+    tmp.write_text(json.dumps(summary, indent=2))
+    os.replace(tmp, run_dir / SUMMARY)  # its existence marks the run finished
     return summary

@@ -5,7 +5,7 @@ protocol:
   total_episodes: 200
   warmup_episodes: 10
   eval_every: 20
-  eval_episodes: 10
+  eval_episodes: 100    # the same 100 episodes at every evaluation: 10 are too noisy to rank agents
   n_envs: 10
   batch_size: 128
   updates_per_episode: 50
