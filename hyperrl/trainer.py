@@ -247,9 +247,19 @@ def _resolved(cfg: DictConfig | Mapping[str, Any]) -> dict[str, Any]:
     return json.loads(json.dumps(cfg))
 
 
-def _comparable(config: dict[str, Any]) -> dict[str, Any]:
-    """What must not change between a run and its resumption."""
-    return {k: config.get(k) for k in ("env", "agent", "protocol", "seed")}
+def _same_run(previous: dict[str, Any], current: dict[str, Any]) -> bool:
+    """Whether ``current`` describes the run recorded as ``previous``: same seed, same env, agent, protocol.
+
+    A key that only one side has is a key added to (or dropped from) the configs since the run was made;
+    it takes its default there, so only the keys both sides hold are compared.
+    """
+    if previous.get("seed") != current.get("seed"):
+        return False
+    for section in ("env", "agent", "protocol"):
+        old, new = previous.get(section) or {}, current.get(section) or {}
+        if any(old[k] != new[k] for k in old.keys() & new.keys()) or old.get("name") != new.get("name"):
+            return False
+    return True
 
 
 def _finished_summary(run_dir: Path, config: dict[str, Any]) -> dict[str, Any] | None:
@@ -259,7 +269,7 @@ def _finished_summary(run_dir: Path, config: dict[str, Any]) -> dict[str, Any] |
         return None
     if config_path.exists():
         previous = OmegaConf.to_container(OmegaConf.load(config_path), resolve=True)
-        if _comparable(previous) != _comparable(config):
+        if not _same_run(previous, config):
             raise ConfigError(f"{run_dir} holds a finished run of another configuration")
     return json.loads(summary_path.read_text()) | {"skipped": True}
 
@@ -315,7 +325,7 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path) -> dict[str,
     except ValueError as err:
         raise ConfigError(str(err)) from None
     checkpoint = torch.load(checkpoint_path, map_location=device, weights_only=False) if resume else None
-    if checkpoint is not None and _comparable(checkpoint["config"]) != _comparable(config):
+    if checkpoint is not None and not _same_run(checkpoint["config"], config):
         raise ConfigError(f"resume=true: the config differs from the one of the run in {run_dir}")
     run_dir.mkdir(parents=True, exist_ok=True)
     wandb_run = WandbRun(
