@@ -6,10 +6,32 @@ This is the one place where policies are evaluated; the trainer, ``python -m hyp
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
 import torch
+from omegaconf import OmegaConf
+from tensordict import TensorDict
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 
-__all__ = ["episode_sums", "evaluate", "rollout_returns"]
+from hyperrl.envs import make_env
+from hyperrl.policy import load_policy
+
+__all__ = [
+    "episode_sums",
+    "evaluate",
+    "rollout_returns",
+    "eval_seed",
+    "evaluate_run",
+    "GridAxis",
+    "DEFAULT_AXES",
+    "DEFAULT_EPISODES_PER_CELL",
+    "grid_values",
+    "evaluate_grid",
+]
 
 
 def episode_sums(values: torch.Tensor, done: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -61,3 +83,136 @@ def evaluate(env: EnvBase, policy, seed: int) -> dict[str, torch.Tensor]:
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         rollout = env.rollout(env.max_steps, policy, break_when_any_done=False)
     return rollout_returns(rollout)
+
+
+# ---------------------------------------------------------------------------- a finished run
+def eval_seed(seed: int) -> int:
+    """The evaluation env's own seed stream for training seed ``seed`` (re-seeded before every evaluation)."""
+    return int(seed) + 10_000
+
+
+def evaluate_run(run_dir: str | Path, device: torch.device | str = "cpu") -> dict[str, Any]:
+    """Re-evaluate the final actor of ``run_dir`` on the run's own evaluation episodes.
+
+    Its ``return_mean`` is the run's last ``eval_return_mean`` (``metrics.csv``): the test that the policy
+    file holds the policy that was trained.
+    """
+    run_dir = Path(run_dir)
+    config_path = run_dir / "config.yaml"
+    if not config_path.exists():
+        raise FileNotFoundError(f"{run_dir} holds no config.yaml")
+    config = OmegaConf.to_container(OmegaConf.load(config_path), resolve=True)
+    policy = load_policy(run_dir, device=device)
+    protocol = config["protocol"]
+    seed = eval_seed(config["seed"])
+    env = make_env(
+        config["env"],
+        batch_size=int(protocol["eval_episodes"]),
+        seed=seed,
+        device=device,
+        max_steps=protocol.get("max_steps"),
+    )
+    result = evaluate(env, policy, seed)
+    returns = result["return"].double()
+    return {
+        "env": config["env"]["name"],
+        "agent": config["agent"]["name"],
+        "seed": int(config["seed"]),
+        "episodes": returns.numel(),
+        "return_mean": float(returns.mean()),
+        "return_std": float(returns.std(unbiased=False)),
+        "returns": returns.tolist(),
+        "state_cost_mean": float(result["state_cost"].double().mean()),
+    }
+
+
+# ---------------------------------------------------------------------------- grids over mu
+@dataclass(frozen=True)
+class GridAxis:
+    """One axis of a generalization map: a parameter by name, and the range its cells span."""
+
+    name: str
+    low: float
+    high: float
+
+
+# The generalization maps' default axes, wider than the training ranges on purpose.
+DEFAULT_AXES: dict[str, tuple[GridAxis, GridAxis]] = {
+    "ks": (GridAxis("nu", -0.5, 0.5), GridAxis("y_ref", -4.0, 4.0)),
+    "gyre": (GridAxis("A", 0.05, 0.6), GridAxis("omega", 0.3, 4.5)),
+}
+DEFAULT_EPISODES_PER_CELL = {"ks": 16, "gyre": 32}
+
+
+def grid_values(axes: tuple[GridAxis, GridAxis], cells: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The cell centres' values along each axis, ``cells`` per axis, end points included."""
+    if cells < 1:
+        raise ValueError(f"a grid needs at least 1 cell per axis, got {cells}")
+    return tuple(  # type: ignore[return-value]
+        torch.linspace(a.low, a.high, cells, dtype=torch.float64) if cells > 1 else torch.tensor([a.low]) for a in axes
+    )
+
+
+@torch.no_grad()
+def evaluate_grid(
+    env_cfg: Mapping[str, Any],
+    policy,
+    grid: Mapping[str, torch.Tensor],
+    episodes_per_cell: int,
+    seed: int,
+    device: torch.device | str = "cpu",
+    max_steps: int | None = None,
+) -> TensorDict:
+    """Evaluate ``policy`` on every cell of ``grid`` (``{param name: values}``, a product of two axes).
+
+    All ``cells x episodes_per_cell`` episodes run in one batched rollout of the env ``env_cfg``, with the
+    parameters given through ``reset(td)``. The parameters not on the grid (the gyre's target) and the
+    initial states are drawn per episode index from ``seed`` and shared by all cells
+    (:meth:`~hyperrl.envs.ParametricEnv.shared_starts`), so every policy and every cell faces the same
+    episodes (of ``max_steps`` steps, the env's own length by default). Returns a TensorDict of batch
+    ``(n_axis1, n_axis2)`` with ``return_mean``, ``return_std``, ``state_cost_mean``, ``length_mean``,
+    ``returns`` ``(..., episodes)`` and the axis values.
+
+    Example:
+        >>> import torch
+        >>> from hyperrl.envs import GyreEnv
+        >>> cfg = {"name": "gyre", "system": "gyre", "max_steps": 20}
+        >>> out = evaluate_grid(cfg, None, {"A": torch.tensor([0.1, 0.3]), "omega": torch.tensor([0.6])}, 4, seed=0)
+        >>> out["return_mean"].shape
+        torch.Size([2, 1])
+    """
+    if episodes_per_cell < 1:
+        raise ValueError(f"episodes_per_cell must be >= 1, got {episodes_per_cell}")
+    (name_1, values_1), (name_2, values_2) = list(grid.items())
+    shape = (len(values_1), len(values_2))
+    if 0 in shape:
+        raise ValueError(f"the grid is empty: {name_1} has {shape[0]} values, {name_2} has {shape[1]}")
+    n_cells = shape[0] * shape[1]
+    env = make_env(env_cfg, batch_size=n_cells * episodes_per_cell, seed=seed, device=device, max_steps=max_steps)
+    names = list(env.param_names)
+    for name in (name_1, name_2):
+        if name not in names:
+            raise ValueError(f"{name!r} is not a parameter of {env_cfg.get('name')}; its parameters are {names}")
+    mesh_1, mesh_2 = torch.meshgrid(values_1.double(), values_2.double(), indexing="ij")
+    params = torch.full((n_cells, episodes_per_cell, env.params_dim), math.nan, dtype=torch.float64)
+    params[..., names.index(name_1)] = mesh_1.reshape(-1, 1)
+    params[..., names.index(name_2)] = mesh_2.reshape(-1, 1)
+    starts = env.shared_starts(params).reshape(-1)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        rollout = env.rollout(
+            env.max_steps, policy, auto_reset=False, tensordict=env.reset(starts), break_when_any_done=False
+        )
+    result = rollout_returns(rollout)
+    returns = result["return"].double().reshape(*shape, episodes_per_cell)
+    return TensorDict(
+        {
+            name_1: mesh_1,
+            name_2: mesh_2,
+            "return_mean": returns.mean(-1),
+            "return_std": returns.std(-1, unbiased=False),
+            "state_cost_mean": result["state_cost"].double().reshape(*shape, -1).mean(-1),
+            "length_mean": result["length"].double().reshape(*shape, -1).mean(-1),
+            "returns": returns,
+        },
+        batch_size=shape,
+    )

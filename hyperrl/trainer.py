@@ -1,4 +1,4 @@
-"""The TD3 training loop of the paper's Algorithm 2, on TorchRL parts, with checkpoints and resume.
+"""The training loop of the paper's Algorithm 2 (TD3 and SAC agents), on TorchRL parts, with checkpoints and resume.
 
 Read :func:`train` top to bottom: validate, build, (resume), then repeat {collect a batch of
 episodes, update, evaluate, log, checkpoint}. Each collection is ``n_envs`` parallel episodes of the
@@ -27,11 +27,11 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import InitTracker, TransformedEnv
 from tqdm.auto import tqdm
 
-from hyperrl.agents import AGENTS, Agent, build_agent, env_dims
+from hyperrl.agents import AGENTS, Agent, Optimizers, build_agent, env_dims
 from hyperrl.dynamics._checks import resolve_device
 from hyperrl.envs import SYSTEMS, ParametricEnv
 from hyperrl.envs import make_env as _make_env
-from hyperrl.evaluation import episode_sums, evaluate
+from hyperrl.evaluation import episode_sums, eval_seed, evaluate
 from hyperrl.policy import POLICY_FILE, policy_record, save_policy
 
 __all__ = ["ConfigError", "train", "make_env", "evaluate", "episode_sums", "METRIC_COLUMNS", "SYSTEMS"]
@@ -223,22 +223,30 @@ class WandbRun:
 
 
 # ---------------------------------------------------------------------------- the loop
+def _step(optimizer: torch.optim.Optimizer, loss: torch.Tensor) -> None:
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    optimizer.step()
+
+
 def _update(
-    agent: Agent, optimizers, batch: TensorDictBase, update_actor: bool
+    agent: Agent, optimizers: Optimizers, batch: TensorDictBase, update_actor: bool
 ) -> tuple[torch.Tensor, torch.Tensor | None]:
-    actor_opt, critic_opt = optimizers
-    critic_loss, _ = agent.loss.value_loss(batch)
-    critic_opt.zero_grad(set_to_none=True)
-    critic_loss.backward()
-    critic_opt.step()
+    """One gradient step of the critics, then, if ``update_actor``, of the policy terms and the targets.
+
+    The policy losses are computed after the critic step, as in Fujimoto et al.'s TD3 (and CleanRL's
+    SAC); TD3 updates the actor every ``policy_delay``-th call, SAC (``policy_delay=1``) its actor and
+    entropy coefficient at every call.
+    """
+    critic_loss = agent.critic_loss(batch)
+    _step(optimizers.critic, critic_loss)
     if not update_actor:
         return critic_loss.detach(), None
-    actor_loss, _ = agent.loss.actor_loss(batch)
-    actor_opt.zero_grad(set_to_none=True)
-    actor_loss.backward()
-    actor_opt.step()
+    policy_losses = agent.policy_losses(batch)
+    for term, loss in policy_losses.items():  # disjoint parameters: each term's graph reaches only its own
+        _step(getattr(optimizers, term), loss)
     agent.target_updater.step()
-    return critic_loss.detach(), actor_loss.detach()
+    return critic_loss.detach(), policy_losses["actor"].detach()
 
 
 def _resolved(cfg: DictConfig | Mapping[str, Any]) -> dict[str, Any]:
@@ -297,7 +305,7 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path) -> dict[str,
         raise ConfigError(f"protocol: {err}") from None
     protocol.validate()
     seed = int(config.get("seed", 0))
-    eval_seed = seed + 10_000  # the evaluation env's own stream, re-seeded before every evaluation
+    eval_env_seed = eval_seed(seed)
     checkpoint_path = run_dir / CHECKPOINT
     resume = config.get("resume", False)
     if resume not in (True, False, "auto"):
@@ -317,7 +325,7 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path) -> dict[str,
         eval_env = make_env(
             config["env"],
             batch_size=protocol.eval_episodes,
-            seed=eval_seed,
+            seed=eval_env_seed,
             device=device,
             max_steps=protocol.max_steps,
         )
@@ -358,7 +366,7 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path) -> dict[str,
         # Its own RNG stream: the same random-policy reference for every agent, and no effect on training.
         with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
             torch.manual_seed(seed + 20_000)
-            progress.random_return = float(evaluate(eval_env, None, eval_seed)["return"].mean())
+            progress.random_return = float(evaluate(eval_env, None, eval_env_seed)["return"].mean())
     train_env = TransformedEnv(env, InitTracker())
     collector = Collector(
         train_env,
@@ -421,7 +429,7 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path) -> dict[str,
             crossed = first_episode // protocol.eval_every < progress.episodes // protocol.eval_every
             final = progress.episodes >= protocol.total_episodes
             if n_new and (crossed or final):
-                ev = evaluate(eval_env, agent.actor, eval_seed)
+                ev = evaluate(eval_env, agent.actor, eval_env_seed)
                 eval_row = {
                     "eval_return_mean": float(ev["return"].mean()),
                     "eval_return_std": float(ev["return"].std(unbiased=False)),
@@ -516,3 +524,8 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path) -> dict[str,
     tmp.write_text(json.dumps(summary, indent=2))
     os.replace(tmp, run_dir / SUMMARY)  # its existence marks the run finished
     return summary
+
+
+# The Hydra schemas of conf/ go into the ConfigStore whenever the trainer is imported, so that every composition
+# of conf/config.yaml (train.py's, a test's, a notebook's) finds them. Last: the schemas are built from Protocol.
+import hyperrl.config_schema  # noqa: E402, F401

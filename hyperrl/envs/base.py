@@ -181,8 +181,37 @@ class ParametricEnv(EnvBase):
             device=self.device,
         )
 
+    # ------------------------------------------------------------------ common random numbers
+    @torch.no_grad()
+    def shared_starts(self, params: torch.Tensor) -> TensorDictBase:
+        """Episode starts for ``params`` ``(cells, episodes, params_dim)`` sharing their randomness across cells.
+
+        Episode ``k`` of every cell uses the same random draws (from this env's generator): the entries of
+        ``params`` that are NaN are filled from one draw per episode index, and so is the initial state
+        (the KS state before its burn-in, the gyre's start). Maps over mu then compare every cell on the
+        same episodes, and a cell evaluated alone sees exactly the starts it sees inside a larger grid.
+        Returns ``TensorDict(params=..., state=...)`` of batch ``(cells, episodes)``, ready for
+        ``reset(td.reshape(-1))`` on an env of batch ``cells * episodes``.
+        """
+        cells, episodes, width = params.shape
+        if width != self.params_dim:
+            raise ValueError(f"{type(self).__name__}.shared_starts: params must end in {self.params_dim}")
+        params = params.to(device=self.device, dtype=self.dtype)
+        drawn = self._sample_params(episodes).expand(cells, episodes, width)
+        params = torch.where(torch.isnan(params), drawn, params)
+        state = self._shared_states(params.reshape(cells * episodes, width), cells, episodes)
+        return TensorDict(
+            {"params": params, "state": state.reshape(cells, episodes, self.state_dim)},
+            batch_size=[cells, episodes],
+            device=self.device,
+        )
+
     # ------------------------------------------------------------------ for subclasses
     state_dim: int
+
+    def _shared_states(self, params: torch.Tensor, cells: int, episodes: int) -> torch.Tensor:
+        """Initial states ``(cells * episodes, state_dim)`` whose random part depends on the episode index only."""
+        raise NotImplementedError
 
     def _sample_params(self, n: int) -> torch.Tensor:
         raise NotImplementedError

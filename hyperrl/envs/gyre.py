@@ -113,11 +113,17 @@ class GyreEnv(ParametricEnv):
             dim=-1,
         )
 
+    def _random_starts(self, n: int) -> torch.Tensor:
+        sx, sy = self.start_range
+        return torch.stack((self._uniform(n, sx), self._uniform(n, sy)), dim=-1)
+
     def _reset_rows(self, rows: torch.Tensor, state: torch.Tensor | None) -> None:
         if state is None:
-            sx, sy = self.start_range
-            state = torch.stack((self._uniform(rows.numel(), sx), self._uniform(rows.numel(), sy)), dim=-1)
+            state = self._random_starts(rows.numel())
         self._p[rows] = torch.minimum(torch.maximum(state, self._low), self._high)
+
+    def _shared_states(self, params: torch.Tensor, cells: int, episodes: int) -> torch.Tensor:
+        return self._random_starts(episodes).expand(cells, episodes, 2).reshape(cells * episodes, 2)
 
     def _observe(self) -> torch.Tensor:
         frac = (self._step_count.to(self.dtype) / self.max_steps)[:, None]

@@ -117,17 +117,23 @@ class KSEnv(ParametricEnv):
         y = coeffs[:, 0] @ torch.cos(phase) + coeffs[:, 1] @ torch.sin(phase)
         return self.init_amplitude * y
 
+    def _burn_in(self, y: torch.Tensor, nu: torch.Tensor) -> torch.Tensor:
+        if self.burn_in_steps:
+            no_action = torch.zeros(y.shape[0], self.action_dim, dtype=self.dtype, device=self.device)
+            y = self.solver.advance(y, no_action, nu, self.burn_in_steps)
+            if not torch.isfinite(y).all():
+                raise FloatingPointError(f"{type(self).__name__}: the uncontrolled burn-in diverged")
+        return y
+
     def _reset_rows(self, rows: torch.Tensor, state: torch.Tensor | None) -> None:
         if state is not None:
             self._y[rows] = state
             return
-        y = self._random_smooth_state(rows.numel())
-        if self.burn_in_steps:
-            no_action = torch.zeros(rows.numel(), self.action_dim, dtype=self.dtype, device=self.device)
-            y = self.solver.advance(y, no_action, self._params[rows, 1], self.burn_in_steps)
-            if not torch.isfinite(y).all():
-                raise FloatingPointError(f"{type(self).__name__}: the uncontrolled burn-in diverged")
-        self._y[rows] = y
+        self._y[rows] = self._burn_in(self._random_smooth_state(rows.numel()), self._params[rows, 1])
+
+    def _shared_states(self, params: torch.Tensor, cells: int, episodes: int) -> torch.Tensor:
+        y0 = self._random_smooth_state(episodes).expand(cells, episodes, self.state_dim)
+        return self._burn_in(y0.reshape(cells * episodes, self.state_dim), params[:, 1])
 
     def _observe(self) -> torch.Tensor:
         return self._y[:, self.sensor_index].reshape(*self.batch_size, self.obs_dim).clone()

@@ -1,0 +1,249 @@
+"""Generalization maps and rollout figures of trained policies.
+
+    python -m hyperrl.evaluate RUN... --out DIR [--cells N] [--episodes-per-cell K] [--seed S]
+
+RUN is a run folder (``actor.pt`` or ``checkpoint.pt`` beside ``config.yaml``) or a folder of runs, all of one
+env. Writes ``DIR/generalization.csv`` (one row per run and grid cell), one heatmap per run (``maps/``), the
+mean map over seeds of each agent, the difference maps ``hyperl - <agent>``, and the paper's rollout figures
+(KS controlled solutions, or gyre trajectories over the FTLE field with their cost curves).
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+import os
+import sys
+from collections import Counter, defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")  # a command-line tool writes files; it never opens windows
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from omegaconf import OmegaConf  # noqa: E402
+from tqdm.auto import tqdm  # noqa: E402
+
+from hyperrl.cli import OneLineArgumentParser, UsageError, fail  # noqa: E402
+from hyperrl.evaluation import DEFAULT_AXES, DEFAULT_EPISODES_PER_CELL, GridAxis, evaluate_grid, grid_values  # noqa: E402
+from hyperrl.plots import (  # noqa: E402
+    cost_curves_figure,
+    gyre_rollouts,
+    gyre_trajectories_figure,
+    ks_controlled_figure,
+    ks_controlled_rollouts,
+    map_grid_figure,
+)
+from hyperrl.policy import POLICY_FILE, load_policy  # noqa: E402
+
+__all__ = ["EvaluatedRun", "find_runs", "main"]
+
+log = logging.getLogger(__name__)
+REFERENCE_AGENT = "hyperl"
+COLUMNS_AFTER_AXES = ["return_mean", "return_std", "episodes", "in_training_range"]
+
+
+@dataclass
+class EvaluatedRun:
+    """A run folder, its policy, and (after :func:`main` evaluates it) its grid."""
+
+    path: Path
+    env_cfg: dict[str, Any]
+    agent: str
+    seed: int
+    policy: Any
+    grid: Any = None
+
+    @property
+    def label(self) -> str:
+        return f"{self.agent} seed{self.seed}"
+
+
+def _is_run(folder: Path) -> bool:
+    return (folder / "config.yaml").exists() and any((folder / f).exists() for f in (POLICY_FILE, "checkpoint.pt"))
+
+
+def find_runs(paths: list[Path]) -> list[Path]:
+    """Every run folder given, or found below a given folder; each path must yield at least one."""
+    found: list[Path] = []
+    for path in paths:
+        if not path.exists():
+            raise UsageError(f"{path} does not exist")
+        if _is_run(path):
+            found.append(path)
+            continue
+        below = sorted({c.parent for c in path.rglob("config.yaml") if _is_run(c.parent)}) if path.is_dir() else []
+        if not below:
+            raise UsageError(f"{path} holds no policy: no run folder with {POLICY_FILE} or checkpoint.pt below it")
+        found.extend(below)
+    return list(dict.fromkeys(found))
+
+
+def _load(path: Path) -> EvaluatedRun:
+    config = OmegaConf.to_container(OmegaConf.load(path / "config.yaml"), resolve=True)
+    try:
+        policy = load_policy(path)
+    except (OSError, ValueError, RuntimeError, KeyError) as err:
+        raise UsageError(f"{path}: cannot load its policy ({err})") from None
+    return EvaluatedRun(path, dict(config["env"]), str(config["agent"]["name"]), int(config["seed"]), policy)
+
+
+def _training_box(env_cfg: dict[str, Any], axes: tuple[GridAxis, GridAxis]) -> tuple[tuple[float, float], ...]:
+    return tuple(tuple(float(v) for v in env_cfg[f"{a.name}_range"]) for a in axes)
+
+
+def _in_box(values: tuple[np.ndarray, np.ndarray], box) -> np.ndarray:
+    (lo_1, hi_1), (lo_2, hi_2) = box
+    tol = 1e-9
+    v1, v2 = values
+    return (v1 >= lo_1 - tol) & (v1 <= hi_1 + tol) & (v2 >= lo_2 - tol) & (v2 <= hi_2 + tol)
+
+
+def _write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(header)
+        writer.writerows(rows)
+    os.replace(tmp, path)
+
+
+def _save(fig, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def _parse(argv: list[str] | None):
+    parser = OneLineArgumentParser(prog="python -m hyperrl.evaluate", description=__doc__.split("\n\n")[0])
+    parser.add_argument("runs", nargs="+", type=Path, help="run folders, or folders of runs (one env)")
+    parser.add_argument("--out", type=Path, required=True, help="output folder")
+    parser.add_argument("--cells", type=int, default=9, help="cells per axis (default 9)")
+    parser.add_argument("--episodes-per-cell", type=int, default=None, help="default: 32 for the gyre, 16 for KS")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the grid's starts and targets")
+    parser.add_argument("--axis-1", type=float, nargs=2, metavar=("LOW", "HIGH"), help="range of the first axis")
+    parser.add_argument("--axis-2", type=float, nargs=2, metavar=("LOW", "HIGH"), help="range of the second axis")
+    parser.add_argument("--no-rollouts", action="store_true", help="skip the rollout figures")
+    args = parser.parse_args(argv)
+    if args.cells < 1:
+        raise UsageError(f"--cells must be >= 1, got {args.cells}: the grid would be empty")
+    if args.episodes_per_cell is not None and args.episodes_per_cell < 1:
+        raise UsageError(f"--episodes-per-cell must be >= 1, got {args.episodes_per_cell}")
+    for name in ("axis_1", "axis_2"):
+        value = getattr(args, name)
+        if value is not None and not value[0] <= value[1]:
+            raise UsageError(f"--{name.replace('_', '-')} must be LOW <= HIGH, got {value[0]} {value[1]}")
+    return args
+
+
+def _prepare(args) -> tuple[list[EvaluatedRun], tuple[GridAxis, GridAxis], int]:
+    runs = [_load(path) for path in find_runs(args.runs)]
+    envs = sorted({run.env_cfg.get("name", "?") for run in runs})
+    if len(envs) > 1:
+        raise UsageError(
+            f"the runs are of different envs ({', '.join(envs)}): their maps and difference maps cannot be "
+            "shared; evaluate each env's runs separately"
+        )
+    system = runs[0].env_cfg["system"]
+    axes = DEFAULT_AXES[system]
+    axes = tuple(
+        GridAxis(axis.name, *override) if override is not None else axis
+        for axis, override in zip(axes, (args.axis_1, args.axis_2), strict=True)
+    )
+    episodes = args.episodes_per_cell or DEFAULT_EPISODES_PER_CELL[system]
+    return runs, axes, episodes  # type: ignore[return-value]
+
+
+def _maps_by_agent(runs: list[EvaluatedRun]) -> dict[str, np.ndarray]:
+    by_agent: dict[str, list[np.ndarray]] = defaultdict(list)
+    for run in runs:
+        by_agent[run.agent].append(run.grid["return_mean"].numpy())
+    return {agent: np.mean(maps, axis=0) for agent, maps in sorted(by_agent.items())}
+
+
+def _figures(runs: list[EvaluatedRun], axes, values, out: Path, rollouts: bool) -> None:
+    env_cfg, env_name = runs[0].env_cfg, runs[0].env_cfg.get("name", "env")
+    axis_1, axis_2 = ((a.name, v.numpy()) for a, v in zip(axes, values, strict=True))
+    box = _training_box(env_cfg, axes)
+    (out / "maps").mkdir(exist_ok=True)
+    for run in runs:
+        title = f"{env_name} {run.label}"
+        fig = map_grid_figure({title: run.grid["return_mean"].numpy()}, axis_1, axis_2, {title: box})
+        _save(fig, out / "maps" / f"{env_name}_{run.agent}_seed{run.seed}.png")
+    means = _maps_by_agent(runs)
+    seeds = Counter(run.agent for run in runs)
+    titled = {f"{agent} ({seeds[agent]} seeds)": m for agent, m in means.items()}
+    _save(
+        map_grid_figure(
+            titled, axis_1, axis_2, dict.fromkeys(titled, box), suptitle=f"{env_name}: mean over seeds of the return"
+        ),
+        out / f"mean_maps_{env_name}.png",
+    )
+    if REFERENCE_AGENT in means and len(means) > 1:
+        diffs = {
+            f"{REFERENCE_AGENT} - {a}": means[REFERENCE_AGENT] - m for a, m in means.items() if a != REFERENCE_AGENT
+        }
+        _save(
+            map_grid_figure(
+                diffs, axis_1, axis_2, dict.fromkeys(diffs, box), label="return difference", diverging=True,
+                suptitle=f"{env_name}: {REFERENCE_AGENT} minus each agent (blue: {REFERENCE_AGENT} better)",
+            ),
+            out / f"difference_maps_{env_name}.png",
+        )  # fmt: skip
+    if not rollouts:
+        return
+    first_seed = {}
+    for run in sorted(runs, key=lambda r: (r.agent, r.seed)):
+        first_seed.setdefault(run.agent, run.policy)
+    if env_cfg["system"] == "ks":
+        data = ks_controlled_rollouts(env_cfg, first_seed, nu=0.25, y_ref=-1.0)
+        _save(ks_controlled_figure(data, env_cfg), out / f"ks_controlled_{env_name}.png")
+        _save(cost_curves_figure({k: v[None] for k, v in data.items()}, f"{env_name}: nu = 0.25, y_ref = -1"),
+              out / f"costs_{env_name}.png")  # fmt: skip
+    else:
+        data = gyre_rollouts(env_cfg, first_seed)
+        _save(
+            gyre_trajectories_figure(data, float(env_cfg.get("eps", 0.25))), out / f"gyre_trajectories_{env_name}.png"
+        )
+        _save(cost_curves_figure(data, f"{env_name}: the four (A, omega) pairs"), out / f"costs_{env_name}.png")
+
+
+def main(argv: list[str] | None = None) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    torch.set_flush_denormal(True)
+    try:
+        args = _parse(argv)
+        runs, axes, episodes = _prepare(args)
+    except UsageError as err:
+        fail(str(err))
+    values = grid_values(axes, args.cells)
+    grid = {a.name: v for a, v in zip(axes, values, strict=True)}
+    box = _training_box(runs[0].env_cfg, axes)
+    rows: list[list[Any]] = []
+    for run in tqdm(runs, desc="grids", unit="run"):
+        run.grid = evaluate_grid(run.env_cfg, run.policy, grid, episodes, seed=args.seed)
+        v1, v2 = run.grid[axes[0].name].numpy(), run.grid[axes[1].name].numpy()
+        inside = _in_box((v1, v2), box)
+        for i, j in np.ndindex(*v1.shape):
+            rows.append(
+                [run.env_cfg.get("name"), run.agent, run.seed, f"{v1[i, j]:.6g}", f"{v2[i, j]:.6g}",
+                 f"{float(run.grid['return_mean'][i, j]):.6g}", f"{float(run.grid['return_std'][i, j]):.6g}",
+                 episodes, bool(inside[i, j]), str(run.path)]
+            )  # fmt: skip
+    args.out.mkdir(parents=True, exist_ok=True)
+    _figures(runs, axes, values, args.out, rollouts=not args.no_rollouts)
+    header = ["env", "agent", "seed", axes[0].name, axes[1].name, *COLUMNS_AFTER_AXES, "run"]
+    _write_csv(args.out / "generalization.csv", header, rows)
+    log.info("wrote %s (%d runs x %d cells)", args.out / "generalization.csv", len(runs), args.cells**2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
