@@ -1,0 +1,54 @@
+env:
+  name: gyre_param
+  system: gyre
+  A_range:
+  - 0.1
+  - 0.4
+  omega_range:
+  - 0.6283185307179586
+  - 3.141592653589793
+  eps: 0.25
+  max_steps: 800
+  alpha: 0.1
+agent:
+  name: td3_huber
+  arch: mlp
+  use_params: true
+  hidden:
+  - 256
+  - 256
+  loss_function: smooth_l1
+  actor_lr: 0.0003
+  critic_lr: 0.0003
+  gamma: 0.99
+  tau: 0.005
+  policy_delay: 2
+  exploration_sigma: 0.1
+  policy_noise: 0.2
+  noise_clip: 0.5
+  deactivate_vmap: true
+  embedding:
+  - 64
+  - 64
+  - 64
+protocol:
+  name: quick
+  total_episodes: 200
+  warmup_episodes: 10
+  eval_every: 20
+  eval_episodes: 100
+  n_envs: 10
+  batch_size: 128
+  updates_per_episode: 50
+  buffer_size: 200000
+  checkpoint_every: 1
+  max_steps: null
+seed: 0
+device: auto
+torch_threads: 1
+resume: auto
+logger:
+  progress: false
+  wandb:
+    mode: disabled
+    project: hyperrl
