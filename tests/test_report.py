@@ -1,54 +1,235 @@
-"""Reports: the paper's table statistics from run folders, and the figures."""
+"""Reports: every table column against a hand computation on synthetic run folders, and the command line."""
 
 from __future__ import annotations
 
 import csv
+import json
+import math
 
+import numpy as np
 import pytest
 
-from hyperrl.report import format_markdown, load_runs, main, results_table
+from hyperrl.report import (
+    format_markdown,
+    iqm_with_interval,
+    load_runs,
+    main,
+    plot_curves,
+    probability_of_improvement,
+    results_table,
+    select_runs,
+)
+
+# The issue's column list, written out here on purpose (not imported), so a renamed column fails.
+ISSUE_COLUMNS = [
+    "env",
+    "agent",
+    "seeds",
+    "train_mean",
+    "train_std",
+    "eval_mean",
+    "eval_std",
+    "final_iqm",
+    "final_iqm_low",
+    "final_iqm_high",
+    "p_improvement",
+    "paper_train_mean",
+    "paper_eval_mean",
+]
+WARMUP = 3
+EPISODES = 12
+EVAL_AT = (4, 8, 12)
+REPS = 200  # the bootstrap's cost is linear in this; the tests need intervals, not precise ones
 
 
-def write_run(folder, agent, seed, returns, evals, warmup=2):
+def write_run(folder, env, agent, protocol, seed, returns, evals, finished=True, actor_lr=1e-4):
+    """A run folder as the trainer writes it: config.yaml, metrics.csv and (when finished) summary.json."""
     folder.mkdir(parents=True)
     (folder / "config.yaml").write_text(
-        f"env: {{name: gyre_param}}\nagent: {{name: {agent}}}\nprotocol: {{name: quick, warmup_episodes: {warmup}}}\n"
+        f"env: {{name: {env}}}\n"
+        f"agent: {{name: {agent}, actor_lr: {actor_lr}, critic_lr: 0.0003}}\n"
+        f"protocol: {{name: {protocol}, total_episodes: {len(returns)}, warmup_episodes: {WARMUP}}}\n"
         f"seed: {seed}\n"
     )
+    evals = dict(zip(EVAL_AT, evals, strict=True))
     with open(folder / "metrics.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
-        writer.writerow(["episode", "return", "eval_return_mean"])
-        for i, r in enumerate(returns, start=1):
-            writer.writerow([i, r, evals.get(i, "")])
+        writer.writerow(["episode", "return", "state_cost", "action_cost", "eval_return_mean", "eval_return_std"])
+        for episode, ret in enumerate(returns, start=1):
+            ev = evals.get(episode)
+            writer.writerow([episode, ret, -0.8 * ret, -0.2 * ret, "" if ev is None else ev, "" if ev is None else 1])
+    if finished:
+        evaluations = [
+            {"episode": e, "eval_return_mean": v, "eval_return_std": 1.0, "eval_state_cost": -0.7 * v}
+            for e, v in evals.items()
+        ]
+        summary = {"env": env, "agent": agent, "seed": seed, "evaluations": evaluations}
+        (folder / "summary.json").write_text(
+            json.dumps({**summary, "final_eval_return": evaluations[-1]["eval_return_mean"]})
+        )
 
 
-def test_table_is_mean_and_std_over_seeds_of_warmup_free_averages(tmp_path):
-    # seed 0: training episodes 3..4 average -2, evals average -1; seed 1: -4 and -3
-    write_run(tmp_path / "a0", "hyperl", 0, [-100, -100, -1, -3], {2: -2.0, 4: 0.0})
-    write_run(tmp_path / "a1", "hyperl", 1, [-100, -100, -5, -3], {2: -4.0, 4: -2.0})
-    write_run(tmp_path / "b0", "td3", 0, [-100, -100, -10, -10], {4: -10.0})
+def synthetic_study(root, rng):
+    """gyre_param: hyperl 5 seeds, td3 4 seeds, td3_hyperl_lr 3 seeds (quick); hyperl 2 seeds (paper protocol)."""
+    data = {}
+    for agent, protocol, seeds, level in [
+        ("hyperl", "quick", 5, -100.0),
+        ("td3", "quick", 4, -200.0),
+        ("td3_hyperl_lr", "quick", 3, -150.0),
+        ("hyperl", "paper", 2, -50.0),
+    ]:
+        for seed in range(seeds):
+            # Warm-up episodes far below everything else: counting any of them moves train_mean by >1e4.
+            returns = np.concatenate([np.full(WARMUP, -1e6), level + 30 * rng.standard_normal(EPISODES - WARMUP)])
+            evals = level + 40 * rng.standard_normal(len(EVAL_AT))
+            write_run(root / "gyre_param" / agent / protocol / f"seed{seed}", "gyre_param", agent, protocol, seed,
+                      returns.tolist(), evals.tolist())  # fmt: skip
+            data.setdefault((agent, protocol), []).append((returns, evals))
+    return data
+
+
+def hand_iqm(values):
+    values = np.sort(values)
+    cut = len(values) // 4  # 25% from each end, as scipy.stats.trim_mean rounds it down
+    return values[cut : len(values) - cut].mean()
+
+
+def hand_improvement(x, y):
+    x, y = np.asarray(x)[:, None], np.asarray(y)[None, :]
+    return float(((x > y) + 0.5 * (x == y)).mean())
+
+
+def test_every_column_equals_a_hand_computation_with_the_warmup_excluded(tmp_path):
+    data = synthetic_study(tmp_path, np.random.default_rng(0))
     runs = load_runs([tmp_path])
-    assert len(runs) == 3
-    table = {row["agent"]: row for row in results_table(runs)}
-    assert table["hyperl"]["seeds"] == 2
-    assert table["hyperl"]["train_mean"] == pytest.approx(-3.0)
-    assert table["hyperl"]["train_std"] == pytest.approx(1.0)
-    assert table["hyperl"]["eval_mean"] == pytest.approx(-2.0)
-    assert table["hyperl"]["eval_std"] == pytest.approx(1.0)
-    assert table["td3"]["train_mean"] == pytest.approx(-10.0)
-    md = format_markdown(results_table(runs))
-    assert md.index("hyperl") < md.index("td3")  # paper order
-    assert "**-3.00 ± 1.00**" in md
+    assert len(runs) == 14 and all(r.finished for r in runs)
+    table = {(row["agent"], row["protocol"]): row for row in results_table(runs, reps=REPS)}
+    assert set(table) == set(data)  # the two protocols are never mixed
+    finals = {key: np.array([evals[-1] for _, evals in seeds]) for key, seeds in data.items()}
+    for key, seeds in data.items():
+        row = table[key]
+        train = np.array([returns[WARMUP:].mean() for returns, _ in seeds])
+        evals = np.array([evals.mean() for _, evals in seeds])
+        assert row["env"] == "gyre_param" and row["seeds"] == len(seeds)
+        assert row["train_mean"] == pytest.approx(train.mean()) and row["train_std"] == pytest.approx(train.std())
+        assert row["eval_mean"] == pytest.approx(evals.mean()) and row["eval_std"] == pytest.approx(evals.std())
+        assert row["final_iqm"] == pytest.approx(hand_iqm(finals[key]))
+        # A percentile interval of the IQM lies within the scores and holds the point estimate.
+        assert finals[key].min() <= row["final_iqm_low"] <= row["final_iqm"] <= row["final_iqm_high"]
+        assert row["final_iqm_high"] <= finals[key].max()
+    assert len(finals[("hyperl", "quick")]) == 5  # hand_iqm trims one seed from each end here, none for 3 seeds
+
+    # P(hyperl improves on the agent) within the same protocol, against a direct pairwise count (no ties here).
+    for agent in ("td3", "td3_hyperl_lr"):
+        x, y = finals[("hyperl", "quick")], finals[(agent, "quick")]
+        assert len(np.intersect1d(x, y)) == 0
+        row = table[(agent, "quick")]
+        assert row["p_improvement"] == pytest.approx(hand_improvement(x, y))
+        assert 0 <= row["p_improvement_low"] <= row["p_improvement"] <= row["p_improvement_high"] <= 1
+    assert math.isnan(table[("hyperl", "quick")]["p_improvement"])  # no row compares hyperl with itself
+
+    # The paper's own numbers (Table 4, gyre param), and empty cells where the paper has none.
+    assert table[("hyperl", "quick")]["paper_train_mean"] == -112.38
+    assert table[("hyperl", "quick")]["paper_eval_mean"] == -110.06
+    assert table[("td3", "quick")]["paper_eval_mean"] == -430.34
+    assert math.isnan(table[("td3_hyperl_lr", "quick")]["paper_train_mean"])
 
 
-def test_cli_writes_tables_and_figures(tmp_path):
-    write_run(tmp_path / "runs" / "a0", "hyperl", 0, [-5, -4, -3, -2, -1], {5: -1.0})
-    assert main([str(tmp_path / "runs"), "--out", str(tmp_path / "out"), "--smooth", "2"]) == 0
-    assert (tmp_path / "out" / "results.md").exists()
-    assert (tmp_path / "out" / "gyre_param_rewards.png").stat().st_size > 1000
+def test_bootstrap_is_deterministic_by_seed(tmp_path):
+    synthetic_study(tmp_path, np.random.default_rng(1))
+    runs = load_runs([tmp_path])
+    first, again = results_table(runs, reps=REPS, seed=0), results_table(runs, reps=REPS, seed=0)
+    other = results_table(runs, reps=REPS, seed=1)
+    bounds = ["final_iqm_low", "final_iqm_high", "p_improvement_low", "p_improvement_high"]
+
+    def intervals(table):
+        return [[row[k] for k in bounds] for row in table]
+
+    np.testing.assert_array_equal(intervals(first), intervals(again))
+    global_state = np.random.get_state()[1].copy()
+    results_table(runs, reps=REPS)
+    np.testing.assert_array_equal(np.random.get_state()[1], global_state)  # numpy's global RNG is left as it was
+    assert not np.array_equal(np.nan_to_num(intervals(first)), np.nan_to_num(intervals(other)))
+    # A row's interval depends on its own runs only: the same with the other agents removed.
+    alone = results_table([r for r in runs if r.agent == "td3"], reps=REPS, seed=0)
+    td3 = next(row for row in first if row["agent"] == "td3")
+    assert (alone[0]["final_iqm_low"], alone[0]["final_iqm_high"]) == (td3["final_iqm_low"], td3["final_iqm_high"])
 
 
-def test_cli_fails_clearly_without_runs(tmp_path):
+def test_statistics_helpers_against_direct_counts():
+    x, y = np.array([3.0, 1.0, 4.0, 1.5]), np.array([2.0, 0.5, 3.5])
+    p, low, high = probability_of_improvement(x, y, reps=REPS)
+    assert p == pytest.approx(hand_improvement(x, y)) and low <= p <= high
+    # With ties, each tied pair counts one half.
+    tied = np.array([2.0, 1.0, 3.5])
+    assert probability_of_improvement(x, tied, reps=REPS)[0] == pytest.approx(hand_improvement(x, tied))
+    scores = np.array([-5.0, -1.0, -2.0, -100.0, -3.0, -4.0, -2.5, 7.0])
+    iqm, low, high = iqm_with_interval(scores, reps=REPS)
+    assert iqm == pytest.approx(np.sort(scores)[2:6].mean()) and low <= iqm <= high
+
+
+def test_unfinished_runs_are_left_out_and_counted(tmp_path):
+    rng = np.random.default_rng(2)
+    for seed in range(2):
+        write_run(tmp_path / f"s{seed}", "ks", "hyperl", "quick", seed, (-10 * rng.random(EPISODES)).tolist(),
+                  [-3.0, -2.0, -1.0])  # fmt: skip
+    write_run(tmp_path / "s2", "ks", "hyperl", "quick", 2, [-1.0] * EPISODES, [-50.0, -60.0, -70.0], finished=False)
+    runs = load_runs([tmp_path])
+    selected, notes = select_runs(runs)
+    assert len(selected) == 2 and len(notes) == 1 and notes[0].startswith("1 unfinished runs")
+    assert results_table(selected, reps=REPS)[0]["seeds"] == 2
+    included, _ = select_runs(runs, include_unfinished=True)
+    row = results_table(included, reps=REPS)[0]
+    # The unfinished run's evaluations come from metrics.csv: (-2 -2 -60) / 3 over the three seeds.
+    assert row["seeds"] == 3 and row["eval_mean"] == pytest.approx((-2.0 - 2.0 - 60.0) / 3)
+    assert "1 unfinished runs (no summary.json) left out: ks/hyperl/quick/seed2" in format_markdown([], notes)
+
+
+def test_repeated_seed_counts_once(tmp_path):
+    for stamp, level in [("20260101-000000", -500.0), ("20260102-000000", -5.0)]:
+        write_run(tmp_path / f"seed0_{stamp}", "gyre", "td3", "quick", 0, [level] * EPISODES, [level] * 3)
+    selected, notes = select_runs(load_runs([tmp_path]))
+    assert len(selected) == 1 and selected[0].training_score == -5.0  # the newest folder
+    assert any("repeated seeds" in note for note in notes)
+
+
+def test_cli_writes_tables_and_figures(tmp_path, capsys):
+    synthetic_study(tmp_path / "runs", np.random.default_rng(3))
+    write_run(tmp_path / "runs" / "unfinished", "gyre_param", "td3", "quick", 9, [-1.0] * EPISODES, [-1.0] * 3,
+              finished=False)  # fmt: skip
+    out = tmp_path / "out"
+    assert main([str(tmp_path / "runs"), "--out", str(out), "--smooth", "2", "--reps", str(REPS)]) == 0
+    with open(out / "results.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert list(rows[0])[: len(ISSUE_COLUMNS)] == ISSUE_COLUMNS
+    sensitivity = next(r for r in rows if r["agent"] == "td3_hyperl_lr")
+    assert sensitivity["paper_train_mean"] == "" and sensitivity["paper_eval_mean"] == ""
+    md = (out / "results.md").read_text()
+    assert md.index("| hyperl |") < md.index("| td3 |") < md.index("td3_hyperl_lr (sensitivity)")
+    assert "`td3_hyperl_lr`: sensitivity row" in md
+    assert "1 unfinished runs (no summary.json) left out" in md
+    assert "## gyre_param (protocol quick" in md and "## gyre_param (protocol paper" in md
+    for protocol in ("quick", "paper"):
+        assert (out / f"curves_gyre_param_{protocol}.png").stat().st_size > 10_000
+    assert "14 runs (1 left out)" in capsys.readouterr().out
+    assert not list(tmp_path.glob(".report-*"))  # the scratch folder is gone
+
+
+def test_plot_curves_one_figure_per_env_and_protocol(tmp_path):
+    synthetic_study(tmp_path / "runs", np.random.default_rng(4))
+    paths = plot_curves(load_runs([tmp_path / "runs"]), tmp_path / "fig", smooth=3)
+    assert sorted(p.name for p in paths) == ["curves_gyre_param_paper.png", "curves_gyre_param_quick.png"]
+
+
+@pytest.mark.parametrize("finished", [None, False])
+def test_cli_fails_in_one_line_without_runs(tmp_path, capsys, finished):
+    study = tmp_path / "study"
+    study.mkdir()
+    if finished is not None:  # a study folder whose only run has not finished yet
+        write_run(study / "seed0", "ks", "td3", "quick", 0, [-1.0] * EPISODES, [-1.0] * 3, finished=finished)
     with pytest.raises(SystemExit) as err:
-        main([str(tmp_path)])
+        main([str(study), "--out", str(tmp_path / "out")])
     assert err.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ")
+    assert not (tmp_path / "out").exists()
