@@ -1,4 +1,7 @@
 # Double gyre with fixed A = 0.1, omega = 2 pi / 10; start and target drawn per episode.
+defaults:
+  - schema_gyre   # the gyre system's typed keys (hyperrl/config_schema.py)
+  - _self_
 name: gyre
 system: gyre
 A_range: [0.1, 0.1]

@@ -1,4 +1,7 @@
 # Kuramoto–Sivashinsky, fixed nu = 0; the reference y_ref is drawn per episode.
+defaults:
+  - schema_ks   # the ks system's typed keys (hyperrl/config_schema.py)
+  - _self_
 name: ks
 system: ks
 nu_range: [0.0, 0.0]

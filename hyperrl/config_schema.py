@@ -1,0 +1,289 @@
+"""Hydra structured-config schemas of ``conf/``: the contract that the yaml files fill with readable defaults.
+
+The schemas are built from the library's own dataclasses and signatures, so that they follow them:
+:class:`~hyperrl.agents.AgentConfig` (plus the agent's ``name``), :class:`~hyperrl.trainer.Protocol`, one
+per env system of :data:`~hyperrl.envs.SYSTEMS` (the constructor's keyword arguments, minus the ones the
+trainer sets), and the logger (:class:`LoggerConfig`). Importing this module registers them in Hydra's
+``ConfigStore`` (importing :mod:`hyperrl.trainer` does too); ``conf/config.yaml`` names :data:`TRAIN_SCHEMA`
+first in its defaults list and every ``conf/env/*.yaml`` names its system's schema (``schema_gyre``,
+``schema_ks``), so Hydra itself rejects a wrong type or an unknown key at composition, before any work.
+
+Example:
+    >>> from hydra import compose, initialize_config_dir
+    >>> from hyperrl.config_schema import one_line
+    >>> from pathlib import Path
+    >>> conf = str(Path(__file__).resolve().parents[1] / "conf")
+    >>> with initialize_config_dir(config_dir=conf, version_base="1.3"):
+    ...     try:
+    ...         compose("config", overrides=["agent.actor_lr=abc"])
+    ...     except Exception as err:
+    ...         print(one_line(err))
+    agent.actor_lr=abc: expected a number (float), got 'abc' (str)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import logging
+import types
+import typing
+from collections.abc import Mapping
+from dataclasses import MISSING as NO_DEFAULT
+from dataclasses import dataclass, field
+from typing import Any, Optional, Union
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING
+from omegaconf.errors import ConfigKeyError, OmegaConfBaseException, ValidationError
+
+from hyperrl.agents import AgentConfig
+from hyperrl.envs import SYSTEMS
+from hyperrl.trainer import Protocol
+
+__all__ = [
+    "TRAIN_SCHEMA",
+    "AgentSchema",
+    "ProtocolSchema",
+    "ENV_SCHEMAS",
+    "WandbConfig",
+    "LoggerConfig",
+    "TrainSchema",
+    "env_schema_name",
+    "register",
+    "one_line",
+]
+
+log = logging.getLogger(__name__)
+
+TRAIN_SCHEMA = "train_schema"
+# Constructor arguments of an env that the trainer sets itself (make_env): not configuration keys.
+TRAINER_SET_ENV_ARGS = frozenset({"batch_size", "device", "seed"})
+_PRIMITIVES = (int, float, bool, str)
+
+
+# ---------------------------------------------------------------------------- Python hints -> OmegaConf
+def _schema_type(hint: Any) -> Any:
+    """The annotation OmegaConf can check for ``hint``; ``None`` where it cannot express it.
+
+    Tuples become lists (yaml and the command line write lists; the library converts them back),
+    ``X | None`` becomes ``Optional[X]`` and a union of primitives stays a union.
+    """
+    if hint in _PRIMITIVES or hint is Any:
+        return hint
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin in (Union, types.UnionType):
+        members = [a for a in args if a is not type(None)]
+        mapped = [_schema_type(a) for a in members]
+        if any(m is None for m in mapped):
+            return None
+        inner = mapped[0] if len(mapped) == 1 else Union[tuple(mapped)]  # noqa: UP007 (a runtime object)
+        if len(mapped) > 1 and not all(m in _PRIMITIVES for m in mapped):
+            return None  # OmegaConf checks unions of primitives only
+        return Optional[inner] if len(members) < len(args) else inner  # noqa: UP007
+    if origin in (tuple, list):
+        items = [a for a in args if a is not Ellipsis] or [Any]
+        mapped = [_schema_type(a) for a in items]
+        if any(m is None for m in mapped) or any(m != mapped[0] for m in mapped):
+            return None
+        return list[mapped[0]]
+    return None
+
+
+def _schema_value(value: Any) -> Any:
+    """A default as OmegaConf holds it: tuples become lists, all the way down."""
+    if isinstance(value, tuple | list):
+        return [_schema_value(v) for v in value]
+    return value
+
+
+def _field(hint: Any, default: Any) -> tuple[Any, Any]:
+    if default is NO_DEFAULT or default is inspect.Parameter.empty:
+        return hint, field(default=MISSING)
+    default = _schema_value(default)
+    if isinstance(default, list | dict):
+        return hint, field(default_factory=lambda value=default: _schema_value(value))
+    return hint, field(default=default)
+
+
+def _make_schema(name: str, specs: list[tuple[str, Any, Any]], doc: str) -> type:
+    """A dataclass ``name`` of this module (so that configs holding it pickle, e.g. to joblib workers)."""
+    cls = dataclasses.make_dataclass(name, [(key, *_field(hint, default)) for key, hint, default in specs])
+    cls.__module__ = __name__
+    cls.__qualname__ = name
+    cls.__doc__ = doc
+    globals()[name] = cls
+    return cls
+
+
+def dataclass_schema(name: str, source: type, leading: list[tuple[str, Any, Any]] = ()) -> type:
+    """The schema of dataclass ``source``: its fields, typed for OmegaConf, with their defaults."""
+    hints = typing.get_type_hints(source)
+    specs = list(leading)
+    for f in dataclasses.fields(source):
+        hint = _schema_type(hints[f.name])
+        default = f.default if f.default is not NO_DEFAULT else f.default_factory()  # type: ignore[misc]
+        if hint is None:  # a type OmegaConf cannot check: the library validates the value itself
+            hint = Any
+        if hint is Any and not _plain(default):
+            log.debug("%s.%s: default %r is not a config value; the key is left out", source.__name__, f.name, default)
+            continue
+        specs.append((f.name, hint, default))
+    return _make_schema(name, specs, f"Hydra schema of :class:`{source.__module__}.{source.__qualname__}`.")
+
+
+def _plain(value: Any) -> bool:
+    if value is None or isinstance(value, _PRIMITIVES):
+        return True
+    if isinstance(value, tuple | list):
+        return all(_plain(v) for v in value)
+    return False
+
+
+def env_schema(system: str, env_cls: type) -> type:
+    """The schema of one env system: ``name``, ``system`` and the constructor's configurable keywords."""
+    hints = typing.get_type_hints(env_cls.__init__)
+    specs: list[tuple[str, Any, Any]] = [("name", str, NO_DEFAULT), ("system", str, system)]
+    for param in inspect.signature(env_cls.__init__).parameters.values():
+        if param.name == "self" or param.name in TRAINER_SET_ENV_ARGS or param.kind is not param.KEYWORD_ONLY:
+            continue
+        hint = _schema_type(hints.get(param.name, Any))
+        if hint is None or not _plain(param.default if param.default is not param.empty else None):
+            continue  # e.g. dtype: not expressible in yaml
+        specs.append((param.name, hint, param.default))
+    return _make_schema(
+        f"{env_cls.__name__}Schema", specs, f"Hydra schema of the ``{system}`` system (:class:`{env_cls.__name__}`)."
+    )
+
+
+def env_schema_name(system: str) -> str:
+    """The ConfigStore name (group ``env``) of ``system``'s schema, for an env yaml's defaults list."""
+    return f"schema_{system}"
+
+
+AgentSchema = dataclass_schema("AgentSchema", AgentConfig, [("name", str, NO_DEFAULT)])
+ProtocolSchema = dataclass_schema("ProtocolSchema", Protocol)
+ENV_SCHEMAS: dict[str, type] = {system: env_schema(system, cls) for system, cls in SYSTEMS.items()}
+
+
+@dataclass
+class WandbConfig:
+    """Weights & Biases through TorchRL's ``WandbLogger`` (:class:`hyperrl.trainer.WandbRun`)."""
+
+    mode: str = "offline"  # offline | online | disabled
+    project: str = "hyperrl"
+
+
+@dataclass
+class LoggerConfig:
+    """What a run reports while it trains."""
+
+    progress: bool = True  # tqdm bar
+    wandb: WandbConfig = field(default_factory=WandbConfig)
+
+
+@dataclass
+class TrainSchema:
+    """``conf/config.yaml``: one training run. ``env`` is typed by its system's schema (the env yaml's defaults)."""
+
+    env: Any = MISSING
+    agent: AgentSchema = MISSING  # type: ignore[valid-type]
+    protocol: ProtocolSchema = MISSING  # type: ignore[valid-type]
+    seed: int = 0
+    device: str = "auto"
+    torch_threads: Optional[int] = 1  # noqa: UP007 (OmegaConf reads the annotation at runtime)
+    resume: Any = False  # true | false | auto (checked by the trainer: OmegaConf has no bool-or-str type)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+
+
+def register(store: ConfigStore | None = None) -> None:
+    """Put the schemas in Hydra's ``ConfigStore`` (idempotent)."""
+    store = store or ConfigStore.instance()
+    store.store(name=TRAIN_SCHEMA, node=TrainSchema)
+    for system, schema in ENV_SCHEMAS.items():
+        store.store(group="env", name=env_schema_name(system), node=schema)
+
+
+register()
+
+
+# ---------------------------------------------------------------------------- errors in one line
+def _type_words(hint: Any) -> str:
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin in (Union, types.UnionType):
+        words = [_type_words(a) for a in args if a is not type(None)]
+        return " or ".join(words + (["null"] if type(None) in args else []))
+    if origin is list:
+        return f"a list of {_type_words(args[0]).removeprefix('a ').removeprefix('an ')}s" if args else "a list"
+    return {
+        int: "an integer (int)",
+        float: "a number (float)",
+        bool: "true or false (bool)",
+        str: "a string (str)",
+    }.get(hint, getattr(hint, "__name__", str(hint)))
+
+
+def _expected(err: OmegaConfBaseException) -> str | None:
+    """The type the schema expects where ``err`` happened, in words."""
+    parent, key = getattr(err, "object_type", None), getattr(err, "key", None)
+    if parent is not None and dataclasses.is_dataclass(parent) and isinstance(key, str):
+        hints = typing.get_type_hints(parent)
+        if key in hints:
+            return _type_words(hints[key])
+    ref = getattr(err, "ref_type_str", None) or ""
+    if ref.startswith("List[") and isinstance(key, int):
+        return {"int": "an integer (int)", "float": "a number (float)", "str": "a string (str)"}.get(ref[5:-1])
+    return None
+
+
+def _known_keys(err: OmegaConfBaseException) -> list[str] | None:
+    parent = getattr(err, "object_type", None)
+    if parent is not None and dataclasses.is_dataclass(parent):
+        return sorted(f.name for f in dataclasses.fields(parent))
+    return None
+
+
+def _squash(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def one_line(err: BaseException) -> str:
+    """A Hydra or OmegaConf composition error as one line naming the key, the value and the expected type.
+
+    Example:
+        >>> from omegaconf import OmegaConf
+        >>> cfg = OmegaConf.structured(ProtocolSchema)
+        >>> try:
+        ...     cfg.batch_size = "many"
+        ... except Exception as err:
+        ...     print(one_line(err))
+        protocol.batch_size=many: expected an integer (int), got 'many' (str)
+    """
+    cause = err
+    while not isinstance(cause, OmegaConfBaseException) and cause.__cause__ is not None:
+        cause = cause.__cause__
+    if not isinstance(cause, OmegaConfBaseException):
+        return _squash(err)
+    full_key = str(getattr(cause, "full_key", "") or "")
+    if full_key and getattr(cause, "object_type", None) is ProtocolSchema and not full_key.startswith("protocol"):
+        full_key = f"protocol.{full_key}"  # a bare ProtocolSchema node (as in the example above)
+    if isinstance(cause, ValidationError) and full_key:
+        value = getattr(cause, "value", None)
+        expected = _expected(cause)
+        if expected is not None:
+            shown = value if isinstance(value, str) else repr(value)
+            return f"{full_key}={shown}: expected {expected}, got {value!r} ({type(value).__name__})"
+    if isinstance(cause, ConfigKeyError | AttributeError) and full_key:
+        known = _known_keys(cause)
+        where = full_key.rpartition(".")[0] or "the config"
+        hint = f"; known keys of {where}: {', '.join(known)}" if known else ""
+        return f"unknown key {full_key}{hint}"
+    outer = _squash(err) if err is not cause else ""
+    inner = _squash(getattr(cause, "msg", None) or str(cause).split("\n")[0])
+    return f"{outer}: {inner}" if outer and inner not in outer else (outer or inner)
+
+
+def describe(cfg: Mapping[str, Any]) -> str:
+    """``env/agent/protocol seed k``: how an error message names one run of a sweep."""
+    env, agent, protocol = (dict(cfg.get(k) or {}).get("name", "?") for k in ("env", "agent", "protocol"))
+    return f"{env}/{agent}/{protocol} seed {cfg.get('seed')}"
