@@ -1,4 +1,11 @@
-"""HypeRL-TD3 and the four TD3 baselines: actor, twin critics, exploration and ``TD3Loss``.
+"""The agents: actor, twin critics, exploration, loss and optimisers of each.
+
+Two families share one :class:`Agent` and one training loop:
+
+- TD3 (``algorithm="td3"``): HypeRL-TD3 and the four TD3 baselines, a deterministic actor explored with
+  Gaussian noise, ``TD3Loss``, the actor updated every ``policy_delay``-th step;
+- SAC (``algorithm="sac"``): HypeRL-SAC and SAC, a ``TanhNormal`` policy that explores by sampling,
+  ``SACLoss`` with automatic entropy tuning, the actor and the entropy coefficient updated every step.
 
 Each agent is one entry of :data:`AGENTS`. A new agent is a new entry (and, for Hydra, a yaml file
 in ``conf/agent/``); :func:`build_agent` does the wiring for all of them.
@@ -6,19 +13,41 @@ in ``conf/agent/``); :func:`build_agent` does the wiring for all of them.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import torch
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.envs import EnvBase
 from torchrl.modules import AdditiveGaussianModule
-from torchrl.objectives import SoftUpdate, TD3Loss, ValueEstimators
+from torchrl.objectives import SACLoss, SoftUpdate, TD3Loss, ValueEstimators
 
-from hyperrl.nets import hyper_actor, hyper_critic, mlp_actor, mlp_critic
+from hyperrl.nets import (
+    DeterministicPolicy,
+    hyper_actor,
+    hyper_critic,
+    hyper_gaussian_actor,
+    mlp_actor,
+    mlp_critic,
+    mlp_gaussian_actor,
+    tanh_normal_actor,
+)
 
-__all__ = ["AgentConfig", "Agent", "AGENTS", "build_agent", "build_actor", "env_dims", "SingleCriticActorTD3Loss"]
+__all__ = [
+    "AgentConfig",
+    "Agent",
+    "Optimizers",
+    "AGENTS",
+    "ALGORITHMS",
+    "build_agent",
+    "build_actor",
+    "env_dims",
+    "SingleCriticActorTD3Loss",
+]
+
+ALGORITHMS = ("td3", "sac")
 
 
 @dataclass(frozen=True)
@@ -40,6 +69,11 @@ class AgentConfig:
     policy_noise: float = 0.2  # target policy smoothing, absolute action units
     noise_clip: float = 0.5
     deactivate_vmap: bool = True  # hyperl: 1.09-1.14x faster on CPU; MLPs: a tie (benchmarks/updates.py)
+    # The family. "sac" ignores exploration_sigma, policy_noise and noise_clip (TD3's noise); its
+    # agents set policy_delay=1, the actor and the entropy coefficient stepping with every critic step.
+    algorithm: str = "td3"
+    alpha_init: float = 1.0  # SAC: initial entropy coefficient (TorchRL's and Haarnoja et al.'s)
+    alpha_lr: float = 3e-4  # SAC: Adam learning rate of log(alpha); the target entropy is -dim(action)
 
     @classmethod
     def from_mapping(cls, base: AgentConfig, overrides: Mapping[str, Any] | None) -> AgentConfig:
@@ -53,6 +87,8 @@ class AgentConfig:
         return replace(base, **values)
 
     def validate(self) -> None:
+        if self.algorithm not in ALGORITHMS:
+            raise ValueError(f"agent config: algorithm must be 'td3' or 'sac', got {self.algorithm!r}")
         if self.arch not in ("mlp", "hyper"):
             raise ValueError(f"agent config: arch must be 'mlp' or 'hyper', got {self.arch!r}")
         if self.loss_function not in ("l2", "smooth_l1", "l1"):
@@ -63,7 +99,7 @@ class AgentConfig:
             raise ValueError(f"agent config: hidden widths must be positive, got {self.hidden}")
         if self.arch == "hyper" and (not self.embedding or any(int(w) < 1 for w in self.embedding)):
             raise ValueError(f"agent config: embedding widths must be positive, got {self.embedding}")
-        for name in ("actor_lr", "critic_lr", "tau"):
+        for name in ("actor_lr", "critic_lr", "tau", "alpha_init", "alpha_lr"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"agent config: {name} must be positive, got {getattr(self, name)}")
         if not 0 <= self.gamma <= 1:
@@ -82,6 +118,12 @@ AGENTS: dict[str, AgentConfig] = {
     # Learning-rate sensitivity rows of the CPU study: each agent with the other's learning rates.
     "td3_hyperl_lr": AgentConfig(actor_lr=1e-4, critic_lr=3e-4),
     "hyperl_ref_lr": AgentConfig(arch="hyper", hidden=(256,), loss_function="smooth_l1", actor_lr=1e-6, critic_lr=5e-5),
+    # SAC (Haarnoja et al. 2018): 2 x 256 MLPs, MSE, every learning rate 3e-4; HypeRL-SAC: hyperl's
+    # networks, Huber loss and learning rates on SACLoss. Both step the actor with every critic step.
+    "hyperl_sac": AgentConfig(
+        algorithm="sac", arch="hyper", hidden=(256,), loss_function="smooth_l1", actor_lr=1e-4, policy_delay=1
+    ),
+    "sac": AgentConfig(algorithm="sac", policy_delay=1),
 }
 
 
@@ -105,28 +147,72 @@ class SingleCriticActorTD3Loss(TD3Loss):
         return loss_actor, {"state_action_value_actor": q1.detach()}
 
 
+@dataclass(frozen=True)
+class Optimizers:
+    """One optimiser per loss term of an agent, named as the terms of :meth:`Agent.policy_losses`.
+
+    Iterating yields them in the order checkpoints store them: actor, critic and, for SAC, alpha.
+    """
+
+    actor: torch.optim.Optimizer
+    critic: torch.optim.Optimizer
+    alpha: torch.optim.Optimizer | None = None  # SAC's entropy coefficient, log(alpha)
+
+    def __iter__(self) -> Iterator[torch.optim.Optimizer]:
+        return iter([opt for opt in (self.actor, self.critic, self.alpha) if opt is not None])
+
+    def __len__(self) -> int:
+        return 2 + (self.alpha is not None)
+
+
 @dataclass
 class Agent:
-    """The pieces of a TD3-family agent, ready for a TorchRL ``Collector`` and update loop."""
+    """The pieces of an agent, ready for a TorchRL ``Collector`` and the update loop.
+
+    ``actor`` is the deterministic policy: what is evaluated and saved to ``actor.pt`` (SAC: a
+    :class:`~hyperrl.nets.DeterministicPolicy`, ``tanh(loc)``). ``exploration_policy`` is what collects
+    (TD3: the actor plus Gaussian noise; SAC: the ``TanhNormal`` policy itself, sampling).
+    """
 
     name: str
     config: AgentConfig
     actor: TensorDictModule
     exploration_policy: TensorDictSequential
     critics: list[TensorDictModule]
-    loss: TD3Loss
+    loss: TD3Loss | SACLoss
     target_updater: SoftUpdate
 
-    def optimizers(self) -> tuple[torch.optim.Optimizer, torch.optim.Optimizer]:
-        """Adam for the actor (and its hypernetwork) and for both critics."""
+    def optimizers(self) -> Optimizers:
+        """Adam for the actor (and its hypernetwork), for both critics and, for SAC, for log(alpha)."""
         actor_params = list(self.loss.actor_network_params.flatten_keys().values())
         critic_params = list(self.loss.qvalue_network_params.flatten_keys().values())
         # The fused kernel: +18-28% hyperl updates/s on CPU (benchmarks/updates.py), same maths.
         fused = all(p.dtype in (torch.float32, torch.float64) for p in actor_params + critic_params)
-        return (
-            torch.optim.Adam(actor_params, lr=self.config.actor_lr, fused=fused),
-            torch.optim.Adam(critic_params, lr=self.config.critic_lr, fused=fused),
+        alpha = None
+        if self.config.algorithm == "sac":
+            alpha = torch.optim.Adam([self.loss.log_alpha], lr=self.config.alpha_lr)
+        return Optimizers(
+            actor=torch.optim.Adam(actor_params, lr=self.config.actor_lr, fused=fused),
+            critic=torch.optim.Adam(critic_params, lr=self.config.critic_lr, fused=fused),
+            alpha=alpha,
         )
+
+    def critic_loss(self, batch: TensorDictBase) -> torch.Tensor:
+        """The twin critics' TD loss on ``batch`` (TD3: clipped double Q with target smoothing; SAC: soft double Q)."""
+        if self.config.algorithm == "sac":
+            return self.loss.qvalue_v2_loss(batch)[0]
+        return self.loss.value_loss(batch)[0]
+
+    def policy_losses(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
+        """The losses of a policy step, keyed by the :class:`Optimizers` field that minimises each.
+
+        TD3: ``actor``. SAC: ``actor`` and ``alpha``, the entropy coefficient's loss on the same
+        sampled actions' log-probabilities (detached), as in ``SACLoss.forward``.
+        """
+        actor_loss, metadata = self.loss.actor_loss(batch)
+        if self.config.algorithm != "sac":
+            return {"actor": actor_loss}
+        return {"actor": actor_loss, "alpha": self.loss.alpha_loss(metadata["log_prob"]).mean()}
 
 
 def _net_kwargs(cfg: AgentConfig) -> dict[str, Any]:
@@ -140,12 +226,27 @@ def _context(cfg: AgentConfig, obs_dim: int, params_dim: int) -> tuple[list[str]
 
 
 def build_actor(cfg: AgentConfig, obs_dim: int, params_dim: int, action_dim: int) -> TensorDictModule:
-    """The deterministic actor of ``cfg``, freshly initialised: ``(observation[, params]) -> action``."""
-    if cfg.arch == "hyper":
-        if not cfg.use_params:
-            raise ValueError("agent config: a hypernetwork agent needs params (use_params=true)")
-        return hyper_actor(obs_dim, params_dim, action_dim, **_net_kwargs(cfg))
+    """The deterministic actor of ``cfg``, freshly initialised: ``(observation[, params]) -> action``.
+
+    SAC: a :class:`~hyperrl.nets.DeterministicPolicy` (``action = tanh(loc)``) around the ``TanhNormal``
+    policy, which is its ``stochastic_actor`` and shares its parameters.
+
+    Example:
+        >>> from hyperrl.agents import AGENTS, build_actor
+        >>> type(build_actor(AGENTS["sac"], 3, 4, 2)).__name__, build_actor(AGENTS["sac"], 3, 4, 2).in_keys
+        ('DeterministicPolicy', ['observation', 'params'])
+    """
+    if cfg.arch == "hyper" and not cfg.use_params:
+        raise ValueError("agent config: a hypernetwork agent needs params (use_params=true)")
     keys, in_dim = _context(cfg, obs_dim, params_dim)
+    if cfg.algorithm == "sac":
+        if cfg.arch == "hyper":
+            gaussian = hyper_gaussian_actor(obs_dim, params_dim, action_dim, **_net_kwargs(cfg))
+        else:
+            gaussian = mlp_gaussian_actor(keys, in_dim, action_dim, cfg.hidden)
+        return DeterministicPolicy(tanh_normal_actor(gaussian))
+    if cfg.arch == "hyper":
+        return hyper_actor(obs_dim, params_dim, action_dim, **_net_kwargs(cfg))
     return mlp_actor(keys, in_dim, action_dim, cfg.hidden)
 
 
@@ -193,28 +294,42 @@ def build_agent(
     actor, critics = actor.to(device), [c.to(device) for c in critics]
     action_spec = env.action_spec_unbatched.to(device)
 
-    exploration = TensorDictSequential(
-        actor,
-        AdditiveGaussianModule(
-            spec=action_spec,
-            sigma_init=float(config.exploration_sigma),
-            sigma_end=float(config.exploration_sigma),
-            annealing_num_steps=1,
-            device=device,
-        ),
-    )
-    # Two critic modules (not one) so that TD3Loss keeps each critic's own initialisation instead of
+    # Two critic modules (not one) so that the loss keeps each critic's own initialisation instead of
     # re-drawing both uniformly between the min and max of the first (which ruins the hypernet init).
-    loss = SingleCriticActorTD3Loss(
-        actor_network=actor,
-        qvalue_network=critics,
-        action_spec=action_spec,
-        num_qvalue_nets=2,
-        loss_function=config.loss_function,
-        policy_noise=float(config.policy_noise),
-        noise_clip=float(config.noise_clip),
-        deactivate_vmap=bool(config.deactivate_vmap),
-    )
+    if config.algorithm == "sac":
+        exploration = actor.stochastic_actor  # samples under the collector's ExplorationType.RANDOM
+        loss = SACLoss(
+            actor_network=actor.stochastic_actor,
+            qvalue_network=critics,
+            num_qvalue_nets=2,
+            loss_function=config.loss_function,
+            alpha_init=float(config.alpha_init),
+            fixed_alpha=False,  # automatic entropy tuning towards the target entropy -dim(action)
+            target_entropy="auto",
+            action_spec=action_spec,
+            deactivate_vmap=bool(config.deactivate_vmap),
+        )
+    else:
+        exploration = TensorDictSequential(
+            actor,
+            AdditiveGaussianModule(
+                spec=action_spec,
+                sigma_init=float(config.exploration_sigma),
+                sigma_end=float(config.exploration_sigma),
+                annealing_num_steps=1,
+                device=device,
+            ),
+        )
+        loss = SingleCriticActorTD3Loss(
+            actor_network=actor,
+            qvalue_network=critics,
+            action_spec=action_spec,
+            num_qvalue_nets=2,
+            loss_function=config.loss_function,
+            policy_noise=float(config.policy_noise),
+            noise_clip=float(config.noise_clip),
+            deactivate_vmap=bool(config.deactivate_vmap),
+        )
     loss.make_value_estimator(ValueEstimators.TD0, gamma=float(config.gamma))
     # The loss stacks the two critics' parameters into new tensors; point each critic module at its
     # slice so that ``agent.critics`` always evaluates the trained weights. (The actor's parameters are

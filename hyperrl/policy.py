@@ -34,7 +34,12 @@ def policy_record(
     env_cfg: Mapping[str, Any],
     **extra: Any,
 ) -> dict[str, Any]:
-    """What ``actor.pt`` holds: weights on the CPU, the agent and env configs, and ``extra`` (seed, episode)."""
+    """What ``actor.pt`` holds: weights on the CPU, the agent and env configs, and ``extra`` (seed, episode).
+
+    ``actor`` is the agent's deterministic actor (``Agent.actor``; for SAC the ``DeterministicPolicy``, whose
+    weights are those of the ``TanhNormal`` policy it wraps). Fields added to ``AgentConfig`` since a file was
+    written take their defaults on loading, so older files keep loading under the same ``POLICY_FORMAT``.
+    """
     return {
         "format": POLICY_FORMAT,
         "agent": agent_name,
@@ -104,6 +109,9 @@ def load_policy(path: str | Path, device: torch.device | str = "cpu") -> TensorD
     """The deterministic actor stored at ``path`` (an ``actor.pt`` or its run folder), in eval mode.
 
     It reads ``observation`` and ``params`` (``observation`` only for ``td3_nomu``) and writes ``action``.
+    For a SAC agent it is a :class:`~hyperrl.nets.DeterministicPolicy`: it acts by ``tanh(loc)``, the
+    ``TanhNormal``'s deterministic sample, under any exploration type, exactly as the run's evaluations
+    did (it also writes ``loc`` and ``scale``; ``policy.stochastic_actor`` is the sampling policy).
     The module carries its record's metadata as ``policy.record`` (agent, env config, seed, ...; no weights).
 
     Example:

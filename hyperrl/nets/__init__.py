@@ -1,4 +1,8 @@
-"""Policy and value networks as ``TensorDictModule``s reading ``observation`` and ``params``."""
+"""Policy and value networks as ``TensorDictModule``s reading ``observation`` and ``params``.
+
+TD3 agents act with a deterministic actor (``-> action``); SAC agents with a ``TanhNormal`` policy over
+a Gaussian head (``-> loc, scale -> action``, :mod:`hyperrl.nets.stochastic`).
+"""
 
 from __future__ import annotations
 
@@ -6,21 +10,28 @@ from collections.abc import Sequence
 
 from tensordict.nn import TensorDictModule
 
-from hyperrl.nets.hyper import HyperActor, HyperCritic, HyperEmbedding, HyperMainNet, ResBlock
-from hyperrl.nets.mlp import MLPActor, MLPCritic
+from hyperrl.nets.hyper import HyperActor, HyperCritic, HyperEmbedding, HyperGaussianActor, HyperMainNet, ResBlock
+from hyperrl.nets.mlp import MLPActor, MLPCritic, MLPGaussianActor
+from hyperrl.nets.stochastic import DeterministicPolicy, tanh_normal_actor
 
 __all__ = [
     "ResBlock",
     "HyperEmbedding",
     "HyperMainNet",
     "HyperActor",
+    "HyperGaussianActor",
     "HyperCritic",
     "MLPActor",
+    "MLPGaussianActor",
     "MLPCritic",
+    "DeterministicPolicy",
     "hyper_actor",
+    "hyper_gaussian_actor",
     "hyper_critic",
     "mlp_actor",
+    "mlp_gaussian_actor",
     "mlp_critic",
+    "tanh_normal_actor",
 ]
 
 CONTEXT_KEYS = ("observation", "params")
@@ -32,6 +43,12 @@ def hyper_actor(obs_dim: int, params_dim: int, action_dim: int, **kwargs) -> Ten
     return TensorDictModule(net, in_keys=list(CONTEXT_KEYS), out_keys=["action"])
 
 
+def hyper_gaussian_actor(obs_dim: int, params_dim: int, action_dim: int, **kwargs) -> TensorDictModule:
+    """``TensorDictModule(HyperGaussianActor)``: ``(observation, params) -> (loc, scale)``."""
+    net = HyperGaussianActor(obs_dim, params_dim, action_dim, **kwargs)
+    return TensorDictModule(net, in_keys=list(CONTEXT_KEYS), out_keys=["loc", "scale"])
+
+
 def hyper_critic(obs_dim: int, params_dim: int, action_dim: int, **kwargs) -> TensorDictModule:
     """``TensorDictModule(HyperCritic)``: ``(observation, params, action) -> state_action_value``."""
     net = HyperCritic(obs_dim, params_dim, action_dim, **kwargs)
@@ -41,6 +58,12 @@ def hyper_critic(obs_dim: int, params_dim: int, action_dim: int, **kwargs) -> Te
 def mlp_actor(in_keys: Sequence[str], in_dim: int, action_dim: int, hidden: Sequence[int]) -> TensorDictModule:
     """``TensorDictModule(MLPActor)`` reading ``in_keys`` (``["observation", "params"]`` or ``["observation"]``)."""
     return TensorDictModule(MLPActor(in_dim, action_dim, hidden), in_keys=list(in_keys), out_keys=["action"])
+
+
+def mlp_gaussian_actor(in_keys: Sequence[str], in_dim: int, action_dim: int, hidden: Sequence[int]) -> TensorDictModule:
+    """``TensorDictModule(MLPGaussianActor)`` reading ``in_keys``: ``-> (loc, scale)``."""
+    net = MLPGaussianActor(in_dim, action_dim, hidden)
+    return TensorDictModule(net, in_keys=list(in_keys), out_keys=["loc", "scale"])
 
 
 def mlp_critic(in_keys: Sequence[str], in_dim: int, hidden: Sequence[int]) -> TensorDictModule:

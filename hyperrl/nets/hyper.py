@@ -16,9 +16,10 @@ import math
 from collections.abc import Sequence
 
 import torch
+from tensordict.nn import NormalParamExtractor
 from torch import nn
 
-__all__ = ["ResBlock", "HyperEmbedding", "HyperMainNet", "HyperActor", "HyperCritic"]
+__all__ = ["ResBlock", "HyperEmbedding", "HyperMainNet", "HyperActor", "HyperGaussianActor", "HyperCritic"]
 
 PAPER_EMBEDDING = (256, 512, 1024)
 
@@ -146,6 +147,32 @@ class HyperActor(HyperMainNet):
     def forward(self, observation: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
         z = torch.cat((observation, params), dim=-1)
         return super().forward(z, z)
+
+
+class HyperGaussianActor(HyperMainNet):
+    """Gaussian policy head for SAC: the main net of ``HyperActor`` with a linear output of ``2 x action_dim``.
+
+    :class:`~tensordict.nn.NormalParamExtractor` splits the output into ``loc`` and a positive ``scale``
+    (biased softplus: the output heads' small init, U(±0.008), starts every sample at ``scale`` about 1 and
+    ``loc`` about 0). A ``TanhNormal`` of ``(loc, scale)`` is the policy; see :func:`hyperrl.nets.tanh_normal_actor`.
+
+    Example:
+        >>> import torch
+        >>> from hyperrl.nets import HyperGaussianActor
+        >>> actor = HyperGaussianActor(obs_dim=3, params_dim=4, action_dim=2, hidden=32, embedding=(32, 32, 32))
+        >>> loc, scale = actor(torch.rand(5, 3), torch.rand(5, 4))
+        >>> loc.shape, bool((scale > 0).all())
+        (torch.Size([5, 2]), True)
+    """
+
+    def __init__(self, obs_dim: int, params_dim: int, action_dim: int, **kwargs) -> None:
+        z = obs_dim + params_dim
+        super().__init__(z, z, 2 * action_dim, output_activation="linear", **kwargs)
+        self.extract_normal = NormalParamExtractor()
+
+    def forward(self, observation: torch.Tensor, params: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        z = torch.cat((observation, params), dim=-1)
+        return self.extract_normal(super().forward(z, z))
 
 
 class HyperCritic(HyperMainNet):
