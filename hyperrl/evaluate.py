@@ -1,6 +1,6 @@
 """Generalization maps and rollout figures of trained policies.
 
-    python -m hyperrl.evaluate RUN... --out DIR [--cells N] [--episodes-per-cell K] [--seed S]
+    python -m hyperrl.evaluate RUN... --out DIR [--cells N] [--episodes-per-cell K] [--seed S] [--max-steps T]
 
 RUN is a run folder (``actor.pt`` or ``checkpoint.pt`` beside ``config.yaml``) or a folder of runs, all of one
 env. Writes ``DIR/generalization.csv`` (one row per run and grid cell), one heatmap per run (``maps/``), the
@@ -130,12 +130,15 @@ def _parse(argv: list[str] | None):
     parser.add_argument("--seed", type=int, default=0, help="seed of the grid's starts and targets")
     parser.add_argument("--axis-1", type=float, nargs=2, metavar=("LOW", "HIGH"), help="range of the first axis")
     parser.add_argument("--axis-2", type=float, nargs=2, metavar=("LOW", "HIGH"), help="range of the second axis")
+    parser.add_argument("--max-steps", type=int, default=None, help="shorter episodes than the env's (quick looks)")
     parser.add_argument("--no-rollouts", action="store_true", help="skip the rollout figures")
     args = parser.parse_args(argv)
     if args.cells < 1:
         raise UsageError(f"--cells must be >= 1, got {args.cells}: the grid would be empty")
-    if args.episodes_per_cell is not None and args.episodes_per_cell < 1:
-        raise UsageError(f"--episodes-per-cell must be >= 1, got {args.episodes_per_cell}")
+    for name in ("episodes_per_cell", "max_steps"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            raise UsageError(f"--{name.replace('_', '-')} must be >= 1, got {value}")
     for name in ("axis_1", "axis_2"):
         value = getattr(args, name)
         if value is not None and not value[0] <= value[1]:
@@ -168,7 +171,7 @@ def _maps_by_agent(runs: list[EvaluatedRun]) -> dict[str, np.ndarray]:
     return {agent: np.mean(maps, axis=0) for agent, maps in sorted(by_agent.items())}
 
 
-def _figures(runs: list[EvaluatedRun], axes, values, out: Path, rollouts: bool) -> None:
+def _figures(runs: list[EvaluatedRun], axes, values, out: Path, rollouts: bool, max_steps: int | None) -> None:
     env_cfg, env_name = runs[0].env_cfg, runs[0].env_cfg.get("name", "env")
     axis_1, axis_2 = ((a.name, v.numpy()) for a, v in zip(axes, values, strict=True))
     box = _training_box(env_cfg, axes)
@@ -203,12 +206,12 @@ def _figures(runs: list[EvaluatedRun], axes, values, out: Path, rollouts: bool) 
     for run in sorted(runs, key=lambda r: (r.agent, r.seed)):
         first_seed.setdefault(run.agent, run.policy)
     if env_cfg["system"] == "ks":
-        data = ks_controlled_rollouts(env_cfg, first_seed, nu=0.25, y_ref=-1.0)
+        data = ks_controlled_rollouts(env_cfg, first_seed, nu=0.25, y_ref=-1.0, max_steps=max_steps)
         _save(ks_controlled_figure(data, env_cfg), out / f"ks_controlled_{env_name}.png")
         _save(cost_curves_figure({k: v[None] for k, v in data.items()}, f"{env_name}: nu = 0.25, y_ref = -1"),
               out / f"costs_{env_name}.png")  # fmt: skip
     else:
-        data = gyre_rollouts(env_cfg, first_seed)
+        data = gyre_rollouts(env_cfg, first_seed, max_steps=max_steps)
         _save(
             gyre_trajectories_figure(data, float(env_cfg.get("eps", 0.25))), out / f"gyre_trajectories_{env_name}.png"
         )
@@ -228,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
     box = _training_box(runs[0].env_cfg, axes)
     rows: list[list[Any]] = []
     for run in tqdm(runs, desc="grids", unit="run"):
-        run.grid = evaluate_grid(run.env_cfg, run.policy, grid, episodes, seed=args.seed)
+        run.grid = evaluate_grid(run.env_cfg, run.policy, grid, episodes, seed=args.seed, max_steps=args.max_steps)
         v1, v2 = run.grid[axes[0].name].numpy(), run.grid[axes[1].name].numpy()
         inside = _in_box((v1, v2), box)
         for i, j in np.ndindex(*v1.shape):
@@ -238,7 +241,7 @@ def main(argv: list[str] | None = None) -> int:
                  episodes, bool(inside[i, j]), str(run.path)]
             )  # fmt: skip
     args.out.mkdir(parents=True, exist_ok=True)
-    _figures(runs, axes, values, args.out, rollouts=not args.no_rollouts)
+    _figures(runs, axes, values, args.out, rollouts=not args.no_rollouts, max_steps=args.max_steps)
     header = ["env", "agent", "seed", axes[0].name, axes[1].name, *COLUMNS_AFTER_AXES, "run"]
     _write_csv(args.out / "generalization.csv", header, rows)
     log.info("wrote %s (%d runs x %d cells)", args.out / "generalization.csv", len(runs), args.cells**2)

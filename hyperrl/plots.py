@@ -98,27 +98,33 @@ def ftle_fields_figure(
 
 # ---------------------------------------------------------------------------- controlled rollouts
 def _rollout(env, policy, start: TensorDict, record_state: bool) -> TensorDict:
-    states: list[torch.Tensor] = []
+    first = env.reset(start)
+    # The state before each action (the one the step's state cost measures): the start, then after each step.
+    states: list[torch.Tensor] = [env.state]
     callback = (lambda e, td: states.append(e.state)) if record_state else None
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         rollout = env.rollout(
-            env.max_steps, policy, auto_reset=False, tensordict=env.reset(start), break_when_any_done=False,
-            callback=callback,
-        )  # fmt: skip
+            env.max_steps, policy, auto_reset=False, tensordict=first, break_when_any_done=False, callback=callback
+        )
     if record_state:
-        rollout.set("full_state", torch.stack(states, dim=rollout.ndim - 1))
+        rollout.set("full_state", torch.stack(states[: rollout.shape[-1]], dim=rollout.ndim - 1))
     return rollout
 
 
 @torch.no_grad()
 def ks_controlled_rollouts(
-    env_cfg: Mapping[str, Any], policies: Mapping[str, Any], nu: float = 0.25, y_ref: float = -1.0, seed: int = 0
+    env_cfg: Mapping[str, Any],
+    policies: Mapping[str, Any],
+    nu: float = 0.25,
+    y_ref: float = -1.0,
+    seed: int = 0,
+    max_steps: int | None = None,
 ) -> dict[str, TensorDict]:
     """One KS episode per policy at ``(nu, y_ref)``, all from the same initial state.
 
-    Each rollout holds the env's keys plus ``full_state`` ``(T, n_points)`` (the whole KS state after each step).
+    Each rollout holds the env's keys plus ``full_state`` ``(T, n_points)``, the whole KS state before each action.
     """
-    env = make_env(env_cfg, batch_size=1, seed=seed)
+    env = make_env(env_cfg, batch_size=1, seed=seed, max_steps=max_steps)
     params = torch.tensor([[[y_ref, nu]]], dtype=torch.float64)
     start = env.shared_starts(params).reshape(-1)
     return {name: _rollout(env, policy, start, record_state=True)[0] for name, policy in policies.items()}
@@ -166,9 +172,10 @@ def gyre_rollouts(
     policies: Mapping[str, Any],
     pairs: Sequence[tuple[float, float]] = PAPER_GYRE_PAIRS,
     seed: int = 0,
+    max_steps: int | None = None,
 ) -> dict[str, TensorDict]:
     """One gyre episode per ``(A, omega)`` pair and policy, all pairs with the same start and target."""
-    env = make_env(env_cfg, batch_size=len(pairs), seed=seed)
+    env = make_env(env_cfg, batch_size=len(pairs), seed=seed, max_steps=max_steps)
     params = torch.full((len(pairs), 1, env.params_dim), math.nan, dtype=torch.float64)
     params[:, 0, 2:] = torch.tensor(pairs, dtype=torch.float64)
     start = env.shared_starts(params).reshape(-1)
