@@ -6,6 +6,12 @@ A thin Hydra entry point; the algorithm lives in :func:`hyperrl.trainer.train`. 
     python train.py env=ks_param agent=td3 protocol=paper device=cuda
     python train.py env=gyre_param agent=hyperl seed=0,1,2 -m   # a sweep (add hydra/launcher=joblib)
     python train.py resume=true hydra.run.dir=runs/...          # continue an interrupted run
+
+Bad input is one line ``error: …`` on stderr and exit code 2, before anything is written: before Hydra
+starts, :func:`preflight` composes every run the command line asks for (each job of a sweep too) exactly
+as Hydra will, against the schemas of :mod:`hyperrl.config_schema`, and runs the trainer's own checks on
+each (``train(..., check_only=True)``: the protocol's cross-field rules, the env and agent, the checkpoint
+to resume from).
 """
 
 from __future__ import annotations
@@ -17,8 +23,10 @@ from pathlib import Path
 import hydra
 import torch
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig
+from omegaconf import DictConfig, open_dict
 
+from hyperrl.cli import fail
+from hyperrl.config_schema import describe, one_line
 from hyperrl.trainer import ConfigError, train
 
 CONF = Path(__file__).resolve().parent / "conf"
@@ -38,23 +46,119 @@ def check_group_choices(argv: list[str]) -> None:
                 raise ConfigError(f"unknown {key} {choice!r}; choose one of {known}")
 
 
+def _check_threads(cfg: DictConfig) -> None:
+    threads = cfg.get("torch_threads")
+    if threads is not None and threads < 0:
+        raise ConfigError(f"torch_threads must be >= 1, or 0 or null for torch's default, got {threads}")
+
+
+def _task_config(cfg: DictConfig) -> DictConfig:
+    """The config the task function receives: the composed one without its ``hydra`` node."""
+    task = cfg.copy()
+    with open_dict(task):
+        task.pop("hydra", None)
+    return task
+
+
+def _job_dir(cfg: DictConfig, multirun: bool, job_num: int) -> Path:
+    """The output folder Hydra will give this job (``hydra.run.dir``, or ``hydra.sweep.dir/subdir``)."""
+    if not multirun:
+        return Path(str(cfg.hydra.run.dir))
+    with open_dict(cfg.hydra.job):
+        cfg.hydra.job.num = job_num  # as the launcher sets it, for a subdir such as ${hydra.job.num}
+    return Path(str(cfg.hydra.sweep.dir)) / str(cfg.hydra.sweep.subdir)
+
+
+def _compose_runs(argv: list[str]) -> list[tuple[DictConfig, Path]] | None:
+    """Every run of this command line, composed as Hydra will compose it, with its output folder.
+
+    ``None`` for a command that runs nothing (``--help``, ``--cfg``, ``--info``, ...), after composing it.
+    """
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra._internal.hydra import Hydra
+    from hydra._internal.utils import create_automatic_config_search_path, get_args_parser
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.types import RunMode
+
+    parser = get_args_parser()
+    parser.error = lambda message: fail(f"train.py: {message}")  # type: ignore[method-assign]
+    args = parser.parse_args(argv)
+    if args.help or args.hydra_help or args.shell_completion:
+        return None
+    config_path = args.config_path or "conf"
+    search_path = create_automatic_config_search_path(str(Path(__file__).resolve()), None, config_path)
+    if args.config_dir is not None:
+        search_path.prepend("command-line", f"file://{Path(args.config_dir).resolve()}")
+    config_name = args.config_name or "config"
+    overrides = list(args.overrides)
+    GlobalHydra.instance().clear()
+    app = Hydra.create_main_hydra2(task_name="train", config_search_path=search_path)
+    try:
+        mode = app.get_mode(config_name=config_name, overrides=overrides)
+        multirun = mode == RunMode.MULTIRUN if mode is not None else args.multirun
+        multirun = multirun or bool(args.multirun)
+        overrides.append(f"hydra.mode={'MULTIRUN' if multirun else 'RUN'}")
+        master = app.compose_config(
+            config_name, overrides, run_mode=RunMode.MULTIRUN if multirun else RunMode.RUN, with_log_configuration=False
+        )
+        if args.cfg is not None or args.info is not None:
+            return None
+        if not multirun:
+            return [(master, _job_dir(master, False, 0))]
+        if master.hydra.sweeper.get("_target_") != "hydra._internal.core_plugins.basic_sweeper.BasicSweeper":
+            return []  # another sweeper chooses its jobs as it goes: only the composition above is checked
+        params = [f"{key}={value}" for key, value in (master.hydra.sweeper.get("params") or {}).items()]
+        parsed = OverridesParser.create(config_loader=app.config_loader).parse_overrides([*params, *args.overrides])
+        runs = []
+        for batch in BasicSweeper.split_arguments(parsed, master.hydra.sweeper.get("max_batch_size")):
+            for job_overrides in batch:
+                job = app.config_loader.load_sweep_config(master, list(job_overrides))
+                runs.append((job, _job_dir(job, True, len(runs))))
+        return runs
+    finally:
+        GlobalHydra.instance().clear()
+
+
+def preflight(argv: list[str]) -> None:
+    """Compose and check every run of ``argv`` before Hydra starts (and writes its ``.hydra/`` folders).
+
+    Raises :class:`ConfigError` with one line naming the run (in a sweep), the key, the value and the rule.
+    """
+    check_group_choices(argv)
+    try:
+        runs = _compose_runs(argv)
+    except ConfigError:
+        raise
+    except Exception as err:  # Hydra's and OmegaConf's composition errors, override syntax, missing files
+        raise ConfigError(one_line(err)) from None
+    for cfg, run_dir in runs or ():
+        task = _task_config(cfg)
+        try:
+            _check_threads(task)
+            train(task, run_dir, check_only=True)
+        except ConfigError as err:
+            raise ConfigError(f"{describe(task)}: {err}" if len(runs) > 1 else str(err)) from None
+
+
 @hydra.main(version_base="1.3", config_path="conf", config_name="config")
 def main(cfg: DictConfig) -> None:
     torch.set_flush_denormal(True)  # denormals slow small-MLP updates on CPU several-fold
-    if cfg.get("torch_threads"):
-        torch.set_num_threads(int(cfg.torch_threads))
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
+        _check_threads(cfg)
+        if cfg.get("torch_threads"):
+            torch.set_num_threads(int(cfg.torch_threads))
         summary = train(cfg, run_dir)
     except ConfigError as err:
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
+        fail(str(err))
     if summary.get("skipped"):
         logging.getLogger("train").info("finished before, skipped: %s", run_dir)
         return
     logging.getLogger("train").info(
-        "done: %s episodes, first eval %.2f, final eval %.2f, random policy %.2f -> %s",
+        "done: %s episodes, %s updates, first eval %.2f, final eval %.2f, random policy %.2f -> %s",
         summary["episodes"],
+        summary["updates"],
         summary["first_eval_return"] or float("nan"),
         summary["final_eval_return"] or float("nan"),
         summary["random_return"],
@@ -64,8 +168,7 @@ def main(cfg: DictConfig) -> None:
 
 if __name__ == "__main__":
     try:
-        check_group_choices(sys.argv[1:])
+        preflight(sys.argv[1:])
     except ConfigError as err:
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
+        fail(str(err))
     main()

@@ -24,14 +24,16 @@ Example:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import inspect
 import logging
+import operator
 import types
 import typing
 from collections.abc import Mapping
 from dataclasses import MISSING as NO_DEFAULT
 from dataclasses import dataclass, field
-from typing import Any, Optional, Union
+from typing import Any, Union
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
@@ -77,10 +79,10 @@ def _schema_type(hint: Any) -> Any:
         mapped = [_schema_type(a) for a in members]
         if any(m is None for m in mapped):
             return None
-        inner = mapped[0] if len(mapped) == 1 else Union[tuple(mapped)]  # noqa: UP007 (a runtime object)
         if len(mapped) > 1 and not all(m in _PRIMITIVES for m in mapped):
             return None  # OmegaConf checks unions of primitives only
-        return Optional[inner] if len(members) < len(args) else inner  # noqa: UP007
+        inner = functools.reduce(operator.or_, mapped)
+        return inner | None if len(members) < len(args) else inner
     if origin in (tuple, list):
         items = [a for a in args if a is not Ellipsis] or [Any]
         mapped = [_schema_type(a) for a in items]
@@ -191,7 +193,7 @@ class TrainSchema:
     protocol: ProtocolSchema = MISSING  # type: ignore[valid-type]
     seed: int = 0
     device: str = "auto"
-    torch_threads: Optional[int] = 1  # noqa: UP007 (OmegaConf reads the annotation at runtime)
+    torch_threads: int | None = 1  # null or 0: torch's default
     resume: Any = False  # true | false | auto (checked by the trainer: OmegaConf has no bool-or-str type)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
 
@@ -259,6 +261,8 @@ def one_line(err: BaseException) -> str:
         ...     print(one_line(err))
         protocol.batch_size=many: expected an integer (int), got 'many' (str)
     """
+    if isinstance(getattr(err, "override", None), str):  # Hydra's override grammar: name the override
+        return f"cannot parse the override {err.override!r}: {_squash(str(err).splitlines()[0])}"
     cause = err
     while not isinstance(cause, OmegaConfBaseException) and cause.__cause__ is not None:
         cause = cause.__cause__

@@ -15,7 +15,7 @@ import os
 import time
 import uuid
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +34,18 @@ from hyperrl.envs import make_env as _make_env
 from hyperrl.evaluation import episode_sums, eval_seed, evaluate
 from hyperrl.policy import POLICY_FILE, policy_record, save_policy
 
-__all__ = ["ConfigError", "train", "make_env", "evaluate", "episode_sums", "METRIC_COLUMNS", "SYSTEMS"]
+__all__ = [
+    "ConfigError",
+    "Protocol",
+    "load_checkpoint",
+    "CHECKPOINT_VERSION",
+    "train",
+    "make_env",
+    "evaluate",
+    "episode_sums",
+    "METRIC_COLUMNS",
+    "SYSTEMS",
+]
 
 
 METRIC_COLUMNS = [
@@ -52,6 +63,10 @@ METRIC_COLUMNS = [
     "seconds",
 ]
 CHECKPOINT = "checkpoint.pt"
+# The format of what train() writes to checkpoint.pt, stored in it as "version". Bump it with any change that
+# an older trainer could not resume from. A checkpoint without the key predates the key: the format is 1.
+CHECKPOINT_VERSION = 1
+CHECKPOINT_KEYS = ("config", "loss", "optimizers", "buffer", "rng", "progress")
 METRICS = "metrics.csv"
 SUMMARY = "summary.json"
 # Keys a transition needs for TD3; the rest (costs, init flags) is logged, not stored.
@@ -87,7 +102,38 @@ class Protocol:
     checkpoint_every: int = 1
     max_steps: int | None = None  # shorter episodes than the env's default (smoke tests)
 
-    def validate(self) -> None:
+    @property
+    def warmup_iterations(self) -> int:
+        """Collections of ``n_envs`` random-action episodes: the warm-up rounded up to whole collections."""
+        return math.ceil(self.warmup_episodes / self.n_envs)
+
+    def planned_updates(self) -> int:
+        """Gradient updates of a run whose episodes all last the full length (a goal reached early adds some)."""
+        iterations = math.ceil(self.total_episodes / self.n_envs)
+        return self.updates_per_episode * self.n_envs * max(0, iterations - self.warmup_iterations)
+
+    def validate(self, episode_steps: int | None = None, policy_delay: int | None = None) -> None:
+        """Reject a protocol under which a run would crash, or silently not learn or not evaluate.
+
+        ``episode_steps`` (the env's episode length under this protocol, ``max_steps`` included) and the
+        agent's ``policy_delay`` enable the checks that need them; :func:`train` passes both before any work.
+        (An ``eval_every`` beyond ``total_episodes`` is fine: the last iteration always evaluates.)
+
+        Example:
+            >>> Protocol(name="smoke", total_episodes=6, warmup_episodes=2, n_envs=2, batch_size=16).validate(12, 2)
+            >>> try:
+            ...     Protocol(batch_size=500, buffer_size=100).validate()
+            ... except ConfigError as err:
+            ...     print(err)
+            protocol.batch_size=500 exceeds protocol.buffer_size=100: the replay buffer can never hold a batch, \
+so no gradient update would run
+        """
+        for f in fields(self):
+            value, wanted = getattr(self, f.name), (str if f.name == "name" else int)
+            if (value is None and f.name == "max_steps") or (isinstance(value, wanted) and not isinstance(value, bool)):
+                continue
+            kind = "a string" if wanted is str else "an integer" + (" or null" if f.name == "max_steps" else "")
+            raise ConfigError(f"protocol.{f.name} must be {kind}, got {value!r} ({type(value).__name__})")
         positive = (
             "total_episodes",
             "eval_every",
@@ -100,15 +146,47 @@ class Protocol:
         for key in positive:
             if int(getattr(self, key)) < 1:
                 raise ConfigError(f"protocol.{key} must be >= 1, got {getattr(self, key)}")
-        if self.warmup_episodes < 0 or self.updates_per_episode < 0:
-            raise ConfigError("protocol.warmup_episodes and protocol.updates_per_episode must be >= 0")
-        if self.warmup_episodes >= self.total_episodes:
+        if self.warmup_episodes < 0:
+            raise ConfigError(f"protocol.warmup_episodes must be >= 0, got {self.warmup_episodes}")
+        if self.updates_per_episode < 1:
             raise ConfigError(
-                f"protocol.warmup_episodes={self.warmup_episodes} leaves no training episodes "
-                f"(total_episodes={self.total_episodes})"
+                f"protocol.updates_per_episode must be >= 1, got {self.updates_per_episode}: "
+                "without gradient updates the run would not learn"
             )
-        if self.max_steps is not None and int(self.max_steps) < 1:
+        if self.max_steps is not None and self.max_steps < 1:
             raise ConfigError(f"protocol.max_steps must be >= 1 or null, got {self.max_steps}")
+        if self.batch_size > self.buffer_size:
+            raise ConfigError(
+                f"protocol.batch_size={self.batch_size} exceeds protocol.buffer_size={self.buffer_size}: "
+                "the replay buffer can never hold a batch, so no gradient update would run"
+            )
+        warmup = self.warmup_iterations * self.n_envs
+        if warmup >= self.total_episodes:
+            raise ConfigError(
+                f"protocol.warmup_episodes={self.warmup_episodes} is collected as {self.warmup_iterations} "
+                f"collection(s) of n_envs={self.n_envs} episodes, {warmup} episodes, which reaches "
+                f"total_episodes={self.total_episodes}: the run would end before its first update"
+            )
+        if episode_steps is not None:
+            # Updates start with the first collection after the warm-up, once the buffer holds a batch.
+            first = (self.warmup_iterations + 1) * self.n_envs * episode_steps
+            if first < self.batch_size:
+                whole_run = math.ceil(self.total_episodes / self.n_envs) * self.n_envs * episode_steps
+                consequence = (
+                    f"the whole run collects at most {whole_run}, so it would make no gradient update"
+                    if whole_run < self.batch_size
+                    else "the first training collections would make no gradient update"
+                )
+                raise ConfigError(
+                    f"protocol.batch_size={self.batch_size} needs more transitions than the warm-up and the first "
+                    f"training collection gather ({self.warmup_iterations + 1} collections x n_envs={self.n_envs} "
+                    f"x {episode_steps} steps = {first}): {consequence}; lower batch_size or raise warmup_episodes"
+                )
+        if policy_delay is not None and policy_delay > self.planned_updates():
+            raise ConfigError(
+                f"agent.policy_delay={policy_delay} exceeds the {self.planned_updates()} gradient updates of this "
+                "protocol: the actor would never be updated"
+            )
 
 
 @dataclass
@@ -153,6 +231,30 @@ def _atomic_save(obj: Any, path: Path) -> None:
         os.close(dir_fd)
 
 
+def load_checkpoint(path: Path, device: torch.device | str = "cpu") -> dict[str, Any]:
+    """Read ``checkpoint.pt``; a damaged one, or one of another format version, is a one-line :class:`ConfigError`.
+
+    Only reads: the run folder is left as it is, so that a good copy can be put back.
+    """
+    remedy = "restore a good copy, or remove the file to start the run over"
+    if path.stat().st_size == 0:
+        raise ConfigError(f"{path} is empty (its write was cut off): {remedy}")
+    try:
+        checkpoint = torch.load(path, map_location=device, weights_only=False)
+    except Exception as err:  # torch.load fails on damaged files with RuntimeError, EOFError, UnpicklingError, ...
+        reason = " ".join(str(err).split()).split(". ")[0][:160]  # torch's first sentence says what failed
+        raise ConfigError(f"{path} is damaged or truncated ({type(err).__name__}: {reason}): {remedy}") from None
+    if not isinstance(checkpoint, dict) or not set(CHECKPOINT_KEYS) <= set(checkpoint):
+        raise ConfigError(f"{path} is not a checkpoint written by hyperrl.trainer.train: {remedy}")
+    version = checkpoint.get("version", 1)
+    if version != CHECKPOINT_VERSION:
+        raise ConfigError(
+            f"{path} is in checkpoint format {version!r}, this trainer reads format {CHECKPOINT_VERSION}: resume it "
+            "with the hyperrl version that wrote it, or remove the file to start the run over"
+        )
+    return checkpoint
+
+
 class MetricsCSV:
     """``metrics.csv``, one row per training episode, truncated on resume to what the checkpoint saw."""
 
@@ -184,6 +286,9 @@ def _fmt(value: Any) -> Any:
     return value
 
 
+WANDB_MODES = ("offline", "online", "disabled")
+
+
 class WandbRun:
     """Weights & Biases through TorchRL's ``WandbLogger``; offline by default, so no network is needed."""
 
@@ -191,7 +296,7 @@ class WandbRun:
         self.logger = None
         self.id = run_id
         mode = cfg.get("mode", "offline")
-        if mode not in ("offline", "online", "disabled"):
+        if mode not in WANDB_MODES:
             raise ConfigError(f"logger.wandb.mode must be offline, online or disabled, got {mode!r}")
         if mode == "disabled":
             return
@@ -282,11 +387,12 @@ def _finished_summary(run_dir: Path, config: dict[str, Any]) -> dict[str, Any] |
     return json.loads(summary_path.read_text()) | {"skipped": True}
 
 
-def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path) -> dict[str, Any]:
+def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path, check_only: bool = False) -> dict[str, Any]:
     """Train ``cfg.agent`` on ``cfg.env`` under ``cfg.protocol``, writing everything to ``run_dir``.
 
     Returns a summary (also written to ``summary.json``). Raises :class:`ConfigError` for bad input,
-    before any work is done.
+    before any work is done. ``check_only=True`` stops after those checks (the checkpoint to resume
+    from included) and writes nothing: ``train.py`` checks every run of a sweep so before it starts one.
     """
     config = _resolved(cfg)
     run_dir = Path(run_dir)
@@ -304,6 +410,9 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path) -> dict[str,
     except TypeError as err:
         raise ConfigError(f"protocol: {err}") from None
     protocol.validate()
+    wandb_mode = config.get("logger", {}).get("wandb", {}).get("mode", "offline")
+    if wandb_mode not in WANDB_MODES:
+        raise ConfigError(f"logger.wandb.mode must be offline, online or disabled, got {wandb_mode!r}")
     seed = int(config.get("seed", 0))
     eval_env_seed = eval_seed(seed)
     checkpoint_path = run_dir / CHECKPOINT
@@ -332,9 +441,12 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path) -> dict[str,
         agent = build_agent(agent_name, env, agent_cfg, device=device)
     except ValueError as err:
         raise ConfigError(str(err)) from None
-    checkpoint = torch.load(checkpoint_path, map_location=device, weights_only=False) if resume else None
+    protocol.validate(episode_steps=env.max_steps, policy_delay=int(agent.config.policy_delay))
+    checkpoint = load_checkpoint(checkpoint_path, device) if resume else None
     if checkpoint is not None and not _same_run(checkpoint["config"], config):
         raise ConfigError(f"resume=true: the config differs from the one of the run in {run_dir}")
+    if check_only:
+        return {"checked": True, "resume": checkpoint is not None}
     run_dir.mkdir(parents=True, exist_ok=True)
     wandb_run = WandbRun(
         config.get("logger", {}).get("wandb", {}),
@@ -479,6 +591,7 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path) -> dict[str,
                 )
                 _atomic_save(
                     {
+                        "version": CHECKPOINT_VERSION,
                         "config": config,
                         "loss": agent.loss.state_dict(),
                         "optimizers": [opt.state_dict() for opt in optimizers],
