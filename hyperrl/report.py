@@ -1,6 +1,7 @@
 """Turn run folders into the paper's tables (1–4) with interval estimates, and the learning-curve figures.
 
-Reads run folders only (``config.yaml``, ``metrics.csv``, ``summary.json``); it imports nothing else of the package.
+Reads run folders only (``config.yaml``, ``metrics.csv``, ``summary.json``); it imports nothing else of the package
+but the command-line conventions of :mod:`hyperrl.cli`.
 For each task (env) and protocol, one row per agent:
 
 - ``train_mean ± train_std``: over seeds, of the mean training-episode return, warm-up episodes excluded;
@@ -30,14 +31,18 @@ import tempfile
 import warnings
 import zlib
 from collections import defaultdict
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import yaml
 from omegaconf import OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 from tqdm.auto import tqdm
+
+from hyperrl.cli import OneLineArgumentParser, fail
 
 __all__ = [
     "COLUMNS",
@@ -672,29 +677,63 @@ def plot_curves(runs: Sequence[Run], out_dir: str | Path, smooth: int = 20) -> l
     return paths
 
 
+def _int_at_least(low: int) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"must be >= {low}, got {value}")
+        return value
+
+    parse.__name__ = f"integer >= {low}"
+    return parse
+
+
+def _check_out(out: Path) -> None:
+    """Fail before any work if ``out`` cannot become the output folder."""
+    if out.exists() and not out.is_dir():
+        fail(f"report: --out {out} is a file, not a folder")
+    existing = next(p for p in (out, *out.parents) if p.exists())
+    if not existing.is_dir():
+        fail(f"report: --out {out}: {existing} is a file, not a folder")
+    try:  # a real probe: permissions alone do not tell (read-only mounts, /proc)
+        os.rmdir(tempfile.mkdtemp(prefix=".report-probe-", dir=existing))
+    except OSError as err:
+        fail(f"report: --out {out}: cannot write in {existing} ({err.strerror})")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = OneLineArgumentParser(prog="python -m hyperrl.report", description=__doc__.splitlines()[0])
     parser.add_argument("roots", nargs="+", help="folders to search for run folders (runs/, multirun/)")
     parser.add_argument("--out", default="report", help="output folder for results.md, results.csv and figures")
-    parser.add_argument("--smooth", type=int, default=20, help="moving-average window of the training curves")
+    parser.add_argument(
+        "--smooth", type=_int_at_least(1), default=20, help="moving-average window of the training curves"
+    )
     parser.add_argument(
         "--include-unfinished", action="store_true", help="also report runs without summary.json (left out by default)"
     )
-    parser.add_argument("--reps", type=int, default=DEFAULT_REPS, help="bootstrap resamples of the intervals")
-    parser.add_argument("--seed", type=int, default=DEFAULT_SEED, help="seed of the bootstrap")
+    parser.add_argument(
+        "--reps", type=_int_at_least(1), default=DEFAULT_REPS, help="bootstrap resamples of the intervals"
+    )
+    parser.add_argument("--seed", type=_int_at_least(0), default=DEFAULT_SEED, help="seed of the bootstrap")
     args = parser.parse_args(argv)
+    for root in args.roots:
+        if not Path(root).is_dir():
+            fail(f"report: {root} is not a folder" if Path(root).exists() else f"report: no such folder {root}")
+    _check_out(Path(args.out))
     try:
         all_runs = load_runs(args.roots)
-    except FileNotFoundError as err:
-        parser.exit(2, f"error: {err}\n")
+    except (OSError, ValueError, KeyError, AttributeError, OmegaConfBaseException, yaml.YAMLError) as err:
+        fail(f"report: cannot read the run folders under {' '.join(args.roots)} ({type(err).__name__}: {err})")
     if not all_runs:
-        parser.exit(2, f"error: no run folders (with metrics.csv and config.yaml) under {' '.join(args.roots)}\n")
+        fail(f"report: no run folders (with metrics.csv and config.yaml) under {' '.join(args.roots)}")
     runs, notes = select_runs(all_runs, include_unfinished=args.include_unfinished)
     if not runs:
-        parser.exit(
-            2,
-            f"error: no finished runs (with summary.json) under {' '.join(args.roots)}: "
-            f"{len(all_runs)} unfinished; --include-unfinished reports them\n",
+        fail(
+            f"report: no finished runs (with summary.json) under {' '.join(args.roots)}: "
+            f"{len(all_runs)} unfinished; --include-unfinished reports them"
         )
     table = results_table(runs, reps=args.reps, seed=args.seed)
     markdown = format_markdown(table, notes, reps=args.reps, seed=args.seed)
