@@ -11,9 +11,11 @@ mean map over seeds of each agent, the difference maps ``hyperl - <agent>``, and
 from __future__ import annotations
 
 import csv
+import json
 import logging
 import os
 import sys
+import time
 from collections import Counter, defaultdict
 from dataclasses import dataclass
 from pathlib import Path
@@ -131,11 +133,12 @@ def _parse(argv: list[str] | None):
     parser.add_argument("--axis-1", type=float, nargs=2, metavar=("LOW", "HIGH"), help="range of the first axis")
     parser.add_argument("--axis-2", type=float, nargs=2, metavar=("LOW", "HIGH"), help="range of the second axis")
     parser.add_argument("--max-steps", type=int, default=None, help="shorter episodes than the env's (quick looks)")
+    parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: torch's)")
     parser.add_argument("--no-rollouts", action="store_true", help="skip the rollout figures")
     args = parser.parse_args(argv)
     if args.cells < 1:
         raise UsageError(f"--cells must be >= 1, got {args.cells}: the grid would be empty")
-    for name in ("episodes_per_cell", "max_steps"):
+    for name in ("episodes_per_cell", "max_steps", "threads"):
         value = getattr(args, name)
         if value is not None and value < 1:
             raise UsageError(f"--{name.replace('_', '-')} must be >= 1, got {value}")
@@ -226,12 +229,21 @@ def main(argv: list[str] | None = None) -> int:
         runs, axes, episodes = _prepare(args)
     except UsageError as err:
         fail(str(err))
+    if args.threads:
+        torch.set_num_threads(args.threads)
     values = grid_values(axes, args.cells)
     grid = {a.name: v for a, v in zip(axes, values, strict=True)}
     box = _training_box(runs[0].env_cfg, axes)
     rows: list[list[Any]] = []
+    timings: list[dict[str, Any]] = []
     for run in tqdm(runs, desc="grids", unit="run"):
+        start, cpu = time.perf_counter(), time.process_time()
         run.grid = evaluate_grid(run.env_cfg, run.policy, grid, episodes, seed=args.seed, max_steps=args.max_steps)
+        timings.append(
+            {"run": str(run.path), "agent": run.agent, "seed": run.seed,
+             "seconds": round(time.perf_counter() - start, 2), "cpu_seconds": round(time.process_time() - cpu, 2)}
+        )  # fmt: skip
+        log.info("%s: %d cells x %d episodes in %.1f s", run.label, args.cells**2, episodes, timings[-1]["seconds"])
         v1, v2 = run.grid[axes[0].name].numpy(), run.grid[axes[1].name].numpy()
         inside = _in_box((v1, v2), box)
         for i, j in np.ndindex(*v1.shape):
@@ -244,6 +256,16 @@ def main(argv: list[str] | None = None) -> int:
     _figures(runs, axes, values, args.out, rollouts=not args.no_rollouts, max_steps=args.max_steps)
     header = ["env", "agent", "seed", axes[0].name, axes[1].name, *COLUMNS_AFTER_AXES, "run"]
     _write_csv(args.out / "generalization.csv", header, rows)
+    settings = {
+        "cells": args.cells,
+        "episodes_per_cell": episodes,
+        "seed": args.seed,
+        "max_steps": args.max_steps,
+        "axes": [vars(a) for a in axes],
+        "torch_threads": torch.get_num_threads(),
+        "grids": timings,
+    }
+    (args.out / "evaluation.json").write_text(json.dumps(settings, indent=2))
     log.info("wrote %s (%d runs x %d cells)", args.out / "generalization.csv", len(runs), args.cells**2)
     return 0
 
