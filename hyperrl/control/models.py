@@ -1,0 +1,194 @@
+"""Differentiable, batched planning models of the envs: the env's own step, as a pure function.
+
+A planner needs to simulate many candidate action sequences from the env's true current state without
+touching the env. Each model here repeats its env's ``_step`` arithmetic (same dynamics call, same
+clamping, same costs, same termination), but as a function of tensors with arbitrary leading dimensions
+``(*batch, *candidates)``, so autograd can differentiate through it and one call evaluates a whole
+population of plans. Only :func:`horizon_return` (and the env's real ``step``, for the final rollout)
+is used by the planners.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from hyperrl.dynamics import gyre_step
+from hyperrl.envs import GyreEnv, KSEnv, ParametricEnv
+
+__all__ = ["GyreModel", "KSModel", "PlanningModel", "planning_model", "horizon_return"]
+
+
+@dataclass
+class GyreModel:
+    """The controlled double gyre of :class:`~hyperrl.envs.GyreEnv` as a function of tensors.
+
+    State: the particle position ``(..., 2)``; params ``[x_target, y_target, A, omega]``.
+
+    Example:
+        >>> import torch
+        >>> from hyperrl.envs import GyreEnv
+        >>> env = GyreEnv(batch_size=[3], seed=0)
+        >>> model = planning_model(env)
+        >>> td = env.reset()
+        >>> p, reward, terminated = model.step(env.state, 0, torch.zeros(3, 2), td["params"])
+        >>> p.shape, reward.shape
+        (torch.Size([3, 2]), torch.Size([3]))
+    """
+
+    eps: float
+    dt: float
+    speed: float
+    alpha: float
+    goal_tolerance: float
+    max_steps: int
+    low: torch.Tensor
+    high: torch.Tensor
+    action_dim: int = 2
+
+    @classmethod
+    def from_env(cls, env: GyreEnv) -> GyreModel:
+        return cls(env.eps, env.dt, env.speed, env.alpha, env.goal_tolerance, env.max_steps, env._low, env._high)
+
+    def step(
+        self, state: torch.Tensor, k: int, action: torch.Tensor, params: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(next_state, reward, terminated)`` of control step ``k`` (time ``k dt``), as in ``GyreEnv._step``."""
+        target, A, omega = params[..., :2], params[..., 2], params[..., 3]
+        state_cost = torch.sum((state - target) ** 2, dim=-1)
+        action_cost = self.alpha * torch.sum(action**2, dim=-1)
+        # The time exactly as the env computes it (float32 step count times dt): the flow mixes, so even a
+        # last-bit difference in t would make the model's trajectories drift from the env's.
+        t = torch.tensor(float(k), dtype=state.dtype, device=state.device) * self.dt
+        p_next = gyre_step(state, t, self.speed * action, A, self.eps, omega, self.dt)
+        p_next = torch.minimum(torch.maximum(p_next, self.low), self.high)
+        terminated = torch.sum((p_next - target) ** 2, dim=-1) < self.goal_tolerance
+        return p_next, -(state_cost + action_cost), terminated
+
+    def soft_alive(self, state: torch.Tensor, params: torch.Tensor, temperature: float) -> torch.Tensor:
+        """A smooth stand-in for "not yet at the goal": ``sigmoid((d^2 - tol) / temperature)``.
+
+        The true termination is a step function of the distance, so its gradient is zero almost
+        everywhere; the sigmoid lets a gradient planner see that entering the goal disc ends the costs.
+        """
+        d2 = torch.sum((state - params[..., :2]) ** 2, dim=-1)
+        return torch.sigmoid((d2 - self.goal_tolerance) / temperature)
+
+    def cost_to_go(self, state: torch.Tensor, k: int, params: torch.Tensor) -> torch.Tensor:
+        """A rough estimate of the cost left after a plan ends at step ``k``: a straight run to the target.
+
+        At distance ``d`` a particle moving at the control speed ``s = speed dt`` per step needs
+        ``n = d / s`` steps (fewer if the episode ends first) and pays ``sum_j (d - j s)^2 + alpha`` on
+        the way. The flow is ignored: this only tells a finite-horizon planner that ending far from the
+        target costs more than the horizon shows.
+        """
+        remaining = max(self.max_steps - k, 0)
+        d = torch.sqrt(torch.sum((state - params[..., :2]) ** 2, dim=-1))
+        s = self.speed * self.dt
+        n = torch.clamp(d / s, max=float(remaining))
+        # sum_{j=0}^{n-1} (d - j s)^2 in closed form, with n continuous.
+        path = n * d**2 - d * s * n * (n - 1) + s**2 * (n - 1) * n * (2 * n - 1) / 6
+        return torch.clamp(path, min=0.0) + self.alpha * n
+
+
+@dataclass
+class KSModel:
+    """The controlled KS equation of :class:`~hyperrl.envs.KSEnv` as a function of tensors.
+
+    State: the full grid state ``(..., n_points)``; params ``[y_ref, nu]``. The solver is the env's own
+    :class:`~hyperrl.dynamics.KSSolver` (same dtype, same coefficients).
+
+    Example:
+        >>> import torch
+        >>> from hyperrl.envs import KSEnv
+        >>> env = KSEnv(batch_size=[2], seed=0, burn_in=1.0)
+        >>> td = env.reset()
+        >>> y, reward, terminated = planning_model(env).step(env.state, 0, torch.zeros(2, 8), td["params"])
+        >>> y.shape
+        torch.Size([2, 64])
+    """
+
+    env: KSEnv
+
+    @property
+    def action_dim(self) -> int:
+        return self.env.action_dim
+
+    @property
+    def max_steps(self) -> int:
+        return self.env.max_steps
+
+    def step(
+        self, state: torch.Tensor, k: int, action: torch.Tensor, params: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(next_state, reward, terminated)`` of one control step, as in ``KSEnv._step``."""
+        y_ref, nu = params[..., 0], params[..., 1]
+        state_cost = torch.mean((state - y_ref[..., None]) ** 2, dim=-1)
+        action_cost = self.env.alpha * torch.mean(action**2, dim=-1)
+        y_next = self.env.solver.advance(state, action, nu, self.env.frame_skip)
+        return y_next, -(state_cost + action_cost), torch.zeros_like(state_cost, dtype=torch.bool)
+
+    def soft_alive(self, state: torch.Tensor, params: torch.Tensor, temperature: float) -> torch.Tensor:
+        return torch.ones(state.shape[:-1], dtype=state.dtype, device=state.device)
+
+    def cost_to_go(self, state: torch.Tensor, k: int, params: torch.Tensor) -> torch.Tensor:
+        """The state cost of the last state, held for the rest of the episode (a deviation of the mean persists)."""
+        remaining = max(self.max_steps - k, 0)
+        return remaining * torch.mean((state - params[..., :1]) ** 2, dim=-1)
+
+
+PlanningModel = GyreModel | KSModel
+
+
+def planning_model(env: ParametricEnv) -> PlanningModel:
+    """The planning model of ``env`` (a :class:`~hyperrl.envs.GyreEnv` or :class:`~hyperrl.envs.KSEnv`)."""
+    if isinstance(env, GyreEnv):
+        return GyreModel.from_env(env)
+    if isinstance(env, KSEnv):
+        return KSModel(env)
+    raise TypeError(f"hyperrl.control: no planning model for {type(env).__name__}; expected GyreEnv or KSEnv")
+
+
+def horizon_return(
+    model: PlanningModel,
+    state: torch.Tensor,
+    k0: int,
+    actions: torch.Tensor,
+    params: torch.Tensor,
+    *,
+    terminal_weight: float = 0.0,
+    soft_termination: float | None = None,
+) -> torch.Tensor:
+    """The return of the plans ``actions`` ``(..., H, action_dim)`` from ``state`` at control step ``k0``.
+
+    ``state`` and ``params`` broadcast against ``actions[..., 0, :]``. Rewards after the episode's last step
+    (``k >= max_steps``) do not count. With ``soft_termination=None`` the goal termination is exact (a
+    terminated plan collects no further reward, as in the env); with a temperature it is the smooth
+    :meth:`GyreModel.soft_alive`, for gradients. ``terminal_weight`` times the model's ``cost_to_go`` of the
+    last state is subtracted from plans that are still running when the horizon ends.
+
+    Example:
+        >>> import torch
+        >>> from hyperrl.envs import GyreEnv
+        >>> env = GyreEnv(batch_size=[4], seed=0)
+        >>> td = env.reset()
+        >>> plans = torch.zeros(4, 16, 30, 2)  # 16 candidate plans of 30 steps per instance
+        >>> horizon_return(planning_model(env), env.state[:, None], 0, plans, td["params"][:, None]).shape
+        torch.Size([4, 16])
+    """
+    horizon = actions.shape[-2]
+    steps = min(horizon, max(model.max_steps - k0, 0))
+    batch_shape = torch.broadcast_shapes(actions.shape[:-2], state.shape[:-1], params.shape[:-1])
+    alive = torch.ones(batch_shape, dtype=actions.dtype, device=actions.device)
+    total = torch.zeros(batch_shape, dtype=actions.dtype, device=actions.device)
+    for j in range(steps):
+        state, reward, terminated = model.step(state, k0 + j, actions[..., j, :], params)
+        total = total + alive * reward
+        if soft_termination is None:
+            alive = alive * (~terminated).to(alive.dtype)
+        else:
+            alive = alive * model.soft_alive(state, params, soft_termination)
+    if terminal_weight:
+        total = total - terminal_weight * alive * model.cost_to_go(state, k0 + steps, params)
+    return total
