@@ -131,12 +131,12 @@ def test_actor_loss_matches_torchrl_q1(gyre):
 @pytest.mark.parametrize("env_cls", [GyreEnv, KSEnv])
 def test_every_agent_builds_acts_and_learns_one_step(name, env_cls):
     env = env_cls(batch_size=[4], seed=0, **({"burn_in": 1.0} if env_cls is KSEnv else {}))
-    agent = build_agent(name, env, SMALL if name == "hyperl" else {"hidden": [16, 16]})
+    agent = build_agent(name, env, SMALL if AGENTS[name].arch == "hyper" else {"hidden": [16, 16]})
     td = agent.exploration_policy(env.reset())
     assert td["action"].shape == (4, env.action_dim) and td["action"].abs().max() <= 1
     batch = _batch(env, 16)
     before = {k: v.clone() for k, v in agent.loss.actor_network_params.flatten_keys().items()}
-    actor_opt, critic_opt = agent.optimizers()
+    actor_opt = agent.optimizers().actor
     agent.loss.actor_loss(batch)[0].backward()
     actor_opt.step()
     changed = [not torch.equal(before[k], v) for k, v in agent.loss.actor_network_params.flatten_keys().items()]

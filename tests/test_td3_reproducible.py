@@ -1,0 +1,92 @@
+"""TD3 agents stay bit-identical: committed study runs must stay reproducible as the trainer grows.
+
+Two checks. A portable one: the trainer's generic update step (critic, then the policy terms, then the
+targets) is, for a TD3 agent, exactly the hand-written TD3 step it replaced. A platform-pinned one: smoke
+runs reproduce the metrics and final actor weights recorded before the SAC agents were added
+(``tests/data/td3_reference_runs.json``; exact floats depend on the CPU kernels, so it runs only there).
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+from pathlib import Path
+
+import pytest
+import torch
+import torchrl
+from smoke_config import make_cfg
+
+from hyperrl.agents import build_agent
+from hyperrl.envs import GyreEnv
+from hyperrl.trainer import _update, train
+
+REFERENCE = Path(__file__).parent / "data" / "td3_reference_runs.json"
+
+
+def hand_written_td3_update(agent, optimizers, batch, update_actor: bool) -> None:
+    """The trainer's TD3 step before it served SAC as well (commit f19e002)."""
+    actor_opt, critic_opt = optimizers
+    critic_loss, _ = agent.loss.value_loss(batch)
+    critic_opt.zero_grad(set_to_none=True)
+    critic_loss.backward()
+    critic_opt.step()
+    if not update_actor:
+        return
+    actor_loss, _ = agent.loss.actor_loss(batch)
+    actor_opt.zero_grad(set_to_none=True)
+    actor_loss.backward()
+    actor_opt.step()
+    agent.target_updater.step()
+
+
+@pytest.mark.parametrize("name", ["td3", "hyperl"])
+def test_generic_update_is_the_td3_update(name):
+    env = GyreEnv(batch_size=[8], seed=0)
+    with torch.no_grad():
+        batches = [td.reshape(-1) for td in env.rollout(6, break_when_any_done=False).split(2, dim=1)]
+    small = {"hidden": [32], "embedding": [16, 16, 16]} if name == "hyperl" else {"hidden": [32, 32]}
+    states = []
+    for step in (_update, hand_written_td3_update):
+        torch.manual_seed(0)
+        agent = build_agent(name, env, small)
+        optimizers = agent.optimizers()
+        assert len(optimizers) == 2  # actor and critic: the layout of the committed checkpoints
+        torch.manual_seed(1)  # the same target-policy smoothing noise on both sides
+        for i, batch in enumerate(batches):
+            step(agent, optimizers, batch, update_actor=i % 2 == 1)
+        states.append(agent.loss.state_dict())
+    assert states[0].keys() == states[1].keys()
+    for key in states[0]:
+        assert torch.equal(states[0][key], states[1][key]), key
+
+
+def _platform() -> dict[str, str]:
+    return {
+        "torch": torch.__version__,
+        "torchrl": torchrl.__version__,
+        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+    }
+
+
+def _weights_sha256(path: Path) -> str:
+    state = torch.load(path, weights_only=False)["state_dict"]
+    digest = hashlib.sha256()
+    for key in sorted(state):
+        digest.update(key.encode())
+        digest.update(state[key].contiguous().numpy().tobytes())
+    return digest.hexdigest()
+
+
+@pytest.mark.parametrize("name", ["td3", "hyperl"])
+def test_td3_smoke_runs_match_the_recorded_reference(tmp_path, name):
+    reference = json.loads(REFERENCE.read_text())
+    if _platform() != reference["platform"]:
+        pytest.skip(f"reference recorded on {reference['platform']}, this is {_platform()}")
+    train(make_cfg(f"agent={name}", *reference["overrides"]), tmp_path)
+    with open(tmp_path / "metrics.csv", newline="") as fh:
+        rows = [{k: v for k, v in row.items() if k != "seconds"} for row in csv.DictReader(fh)]
+    expected = reference["runs"][name]
+    assert rows == expected["metrics"], "a TD3 run no longer reproduces: committed study runs would change"
+    assert _weights_sha256(tmp_path / "actor.pt") == expected["actor_sha256"]
