@@ -108,7 +108,7 @@ class Protocol:
         return math.ceil(self.warmup_episodes / self.n_envs)
 
     def planned_updates(self) -> int:
-        """Gradient updates of a run whose episodes all last the full length (a goal reached early adds some)."""
+        """Gradient updates of a run whose episodes all last the full length (goals reached early change it)."""
         iterations = math.ceil(self.total_episodes / self.n_envs)
         return self.updates_per_episode * self.n_envs * max(0, iterations - self.warmup_iterations)
 
@@ -392,7 +392,7 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path, check_only: 
 
     Returns a summary (also written to ``summary.json``). Raises :class:`ConfigError` for bad input,
     before any work is done. ``check_only=True`` stops after those checks (the checkpoint to resume
-    from included) and writes nothing: ``train.py`` checks every run of a sweep so before it starts one.
+    from included) and writes nothing: ``train.py`` checks every run of a command so, before it starts any.
     """
     config = _resolved(cfg)
     run_dir = Path(run_dir)
