@@ -650,7 +650,8 @@ def compile_candidates(
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--device", default="auto", help="auto (cuda if available), cpu or cuda[:i]")
-    parser.add_argument("--agents", nargs="+", choices=list(AGENTS), default=list(AGENTS))
+    td3_agents = [name for name, cfg in AGENTS.items() if cfg.algorithm == "td3"]  # plain_td3.py is TD3 only
+    parser.add_argument("--agents", nargs="+", choices=td3_agents, default=td3_agents)
     parser.add_argument("--systems", nargs="+", choices=SYSTEMS, default=list(SYSTEMS))
     parser.add_argument(
         "--embedding",
