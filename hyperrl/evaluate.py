@@ -133,7 +133,9 @@ def _parse(argv: list[str] | None):
     parser.add_argument("--axis-1", type=float, nargs=2, metavar=("LOW", "HIGH"), help="range of the first axis")
     parser.add_argument("--axis-2", type=float, nargs=2, metavar=("LOW", "HIGH"), help="range of the second axis")
     parser.add_argument("--max-steps", type=int, default=None, help="shorter episodes than the env's (quick looks)")
-    parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: torch's)")
+    # One thread by default, as in train.py: a second intra-op thread stalls as soon as another process
+    # shares the two cores of a small machine (README, Decisions).
+    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
     parser.add_argument("--no-rollouts", action="store_true", help="skip the rollout figures")
     args = parser.parse_args(argv)
     if args.cells < 1:
@@ -229,8 +231,7 @@ def main(argv: list[str] | None = None) -> int:
         runs, axes, episodes = _prepare(args)
     except UsageError as err:
         fail(str(err))
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    torch.set_num_threads(args.threads)
     values = grid_values(axes, args.cells)
     grid = {a.name: v for a, v in zip(axes, values, strict=True)}
     box = _training_box(runs[0].env_cfg, axes)
