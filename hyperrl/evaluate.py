@@ -187,7 +187,7 @@ def _figures(runs: list[EvaluatedRun], axes, values, out: Path, rollouts: bool, 
         _save(fig, out / "maps" / f"{env_name}_{run.agent}_seed{run.seed}.png")
     means = _maps_by_agent(runs)
     seeds = Counter(run.agent for run in runs)
-    titled = {f"{agent} ({seeds[agent]} seeds)": m for agent, m in means.items()}
+    titled = {f"{agent} ({seeds[agent]} seed{'s' if seeds[agent] > 1 else ''})": m for agent, m in means.items()}
     _save(
         map_grid_figure(
             titled, axis_1, axis_2, dict.fromkeys(titled, box), suptitle=f"{env_name}: mean over seeds of the return"
