@@ -317,9 +317,8 @@ def test_bad_input_fails_in_one_line(tmp_path, args, message):
 
 @pytest.mark.slow
 def test_multirun_of_hyperl_sac_over_seeds(tmp_path):
-    result = run_cli(
-        "protocol=smoke", "env=gyre_param", "agent=hyperl_sac", "seed=0,1,2", f"hydra.sweep.dir={tmp_path}", "-m"
-    )
+    args = ("protocol=smoke", "env=gyre_param", "agent=hyperl_sac", "seed=0,1,2", f"hydra.sweep.dir={tmp_path}", "-m")
+    result = run_cli(*args, timeout=900)  # three runs in one process: minutes on a loaded 2-core machine
     assert result.returncode == 0, result.stderr[-2000:]
     summaries = sorted(tmp_path.rglob("summary.json"))
     assert sorted(json.loads(p.read_text())["seed"] for p in summaries) == [0, 1, 2]
