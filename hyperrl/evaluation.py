@@ -14,7 +14,7 @@ from typing import Any
 
 import torch
 from omegaconf import OmegaConf
-from tensordict import TensorDict
+from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 
 from hyperrl.envs import make_env
@@ -24,6 +24,7 @@ __all__ = [
     "episode_sums",
     "evaluate",
     "rollout_returns",
+    "rollout_from",
     "eval_seed",
     "evaluate_run",
     "GridAxis",
@@ -71,6 +72,20 @@ def rollout_returns(rollout) -> dict[str, torch.Tensor]:
         "action_cost": total("action_cost"),
         "length": alive.sum(-1),
     }
+
+
+@torch.no_grad()
+def rollout_from(env: EnvBase, policy, start: TensorDictBase, callback=None) -> TensorDictBase:
+    """One deterministic episode of ``env.max_steps`` steps per env, from ``env.reset(start)``.
+
+    ``start`` holds what the reset takes (``params``, ``state``); ``callback(env, td)`` runs after each step
+    but the last, as in ``env.rollout``.
+    """
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        return env.rollout(
+            env.max_steps, policy, auto_reset=False, tensordict=env.reset(start), break_when_any_done=False,
+            callback=callback,
+        )  # fmt: skip
 
 
 @torch.no_grad()
@@ -197,12 +212,7 @@ def evaluate_grid(
     params = torch.full((n_cells, episodes_per_cell, env.params_dim), math.nan, dtype=torch.float64)
     params[..., names.index(name_1)] = mesh_1.reshape(-1, 1)
     params[..., names.index(name_2)] = mesh_2.reshape(-1, 1)
-    starts = env.shared_starts(params).reshape(-1)
-    with set_exploration_type(ExplorationType.DETERMINISTIC):
-        rollout = env.rollout(
-            env.max_steps, policy, auto_reset=False, tensordict=env.reset(starts), break_when_any_done=False
-        )
-    result = rollout_returns(rollout)
+    result = rollout_returns(rollout_from(env, policy, env.shared_starts(params).reshape(-1)))
     returns = result["return"].double().reshape(*shape, episodes_per_cell)
     return TensorDict(
         {

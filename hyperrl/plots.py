@@ -16,10 +16,10 @@ import torch
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 from tensordict import TensorDict
-from torchrl.envs import ExplorationType, set_exploration_type
 
 from hyperrl.dynamics import KSSolver, ftle_field
 from hyperrl.envs import make_env
+from hyperrl.evaluation import rollout_from
 
 __all__ = [
     "PAPER_KS_NUS",
@@ -98,16 +98,13 @@ def ftle_fields_figure(
 
 # ---------------------------------------------------------------------------- controlled rollouts
 def _rollout(env, policy, start: TensorDict, record_state: bool) -> TensorDict:
-    first = env.reset(start)
+    if not record_state:
+        return rollout_from(env, policy, start)
     # The state before each action (the one the step's state cost measures): the start, then after each step.
+    env.reset(start)
     states: list[torch.Tensor] = [env.state]
-    callback = (lambda e, td: states.append(e.state)) if record_state else None
-    with set_exploration_type(ExplorationType.DETERMINISTIC):
-        rollout = env.rollout(
-            env.max_steps, policy, auto_reset=False, tensordict=first, break_when_any_done=False, callback=callback
-        )
-    if record_state:
-        rollout.set("full_state", torch.stack(states[: rollout.shape[-1]], dim=rollout.ndim - 1))
+    rollout = rollout_from(env, policy, start, callback=lambda e, td: states.append(e.state))
+    rollout.set("full_state", torch.stack(states[: rollout.shape[-1]], dim=rollout.ndim - 1))
     return rollout
 
 
