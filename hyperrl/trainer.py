@@ -12,6 +12,7 @@ import csv
 import json
 import math
 import os
+import subprocess
 import time
 import uuid
 from collections.abc import Mapping
@@ -354,6 +355,18 @@ def _update(
     return critic_loss.detach(), policy_losses["actor"].detach()
 
 
+def _code_version() -> str | None:
+    """``git describe --always --dirty`` of the package's checkout: which code made the run (None outside git)."""
+    try:
+        done = subprocess.run(
+            ["git", "describe", "--always", "--dirty"], cwd=Path(__file__).parent, capture_output=True, text=True,
+            timeout=10,
+        )  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return done.stdout.strip() or None if done.returncode == 0 else None
+
+
 def _resolved(cfg: DictConfig | Mapping[str, Any]) -> dict[str, Any]:
     if isinstance(cfg, DictConfig):
         return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
@@ -632,6 +645,7 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path, check_only: 
         "final_eval_return": progress.evaluations[-1]["eval_return_mean"] if progress.evaluations else None,
         "evaluations": progress.evaluations,
         "protocol": asdict(protocol),
+        "code": _code_version(),
     }
     tmp = run_dir / (SUMMARY + ".tmp")
     tmp.write_text(json.dumps(summary, indent=2))
