@@ -863,6 +863,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"ratio_vs_plain_torch: {min(ratios.values()):.3f}")
     else:
         print(f"ratio_vs_plain_torch: n/a (needs --agents {RATIO_AGENT})")
+    td3_ratios = {s: paired_ratio(*results["td3", s][:2]) for s in args.systems if ("td3", s) in results}
+    if td3_ratios:
+        per = ", ".join(f"{s} {r:.3f}" for s, r in td3_ratios.items())
+        print(f"td3_ratio_vs_plain_torch is td3's hyperrl/plain updates/s, the minimum over systems ({per})")
+        print(f"td3_ratio_vs_plain_torch: {min(td3_ratios.values()):.3f}")
+    else:
+        print("td3_ratio_vs_plain_torch: n/a (needs --agents td3)")
     return int(failures > 0)
 
 
