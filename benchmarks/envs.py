@@ -19,8 +19,8 @@ machine is idle; the default ``--threads 1`` only needs one free core).
     python benchmarks/envs.py --quick         # smoke run (a few seconds)
     python benchmarks/envs.py --device cuda
 
-The last line is ``speedup_vs_reference: <x>``, the KS env-steps/s of ``KSEnv`` at batch 256 divided by
-the numpy reference's KS env-steps/s.
+The last lines are ``speedup_vs_reference: <x>``, the KS env-steps/s of ``KSEnv`` at batch 256 divided by
+the numpy reference's KS env-steps/s, and ``speedup_vs_reference_batch1: <x>``, the same at batch 1.
 """
 
 from __future__ import annotations
@@ -290,6 +290,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"speedup_vs_reference: {results['ks', SPEEDUP_BATCH] / reference['ks']:.1f}")
     else:
         print("speedup_vs_reference: n/a (needs --systems ks and batch 256)")
+    if "ks" in args.systems and 1 in args.batch_sizes:
+        print(f"speedup_vs_reference_batch1: {results['ks', 1] / reference['ks']:.2f}")
+    else:
+        print("speedup_vs_reference_batch1: n/a (needs --systems ks and batch 1)")
     return 0
 
 
