@@ -3,7 +3,8 @@
 On one fixed set of instances of ``gyre_param`` or ``ks_param`` (``make_env(conf, batch_size=N, seed=S)``),
 every configuration below is run as a full MPC episode through the real env; the table gives the
 planning-model steps per instance and re-planning (a backward pass counts as two), the planning wall time
-per control step for the batch of N, and the mean return. A ladder doubles the compute of the default
+per control step for the batch of N (CPU seconds of the process: robust to other processes on a shared machine),
+and the mean return. A ladder doubles the compute of the default
 (``x0.5`` ... ``x4``): where a doubling no longer buys more than a few percent, the planner has converged.
 
     python benchmarks/mpc.py --env gyre_param --instances 16            # ~10 min on a busy 2-core CPU
@@ -113,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
         configs = {k: v for k, v in configs.items() if k in args.only}
     rows = []
     print(f"{args.env}: {args.instances} instances (seed {args.seed}), {torch.get_num_threads()} thread(s)")
-    print("| configuration | model steps / replan | s per control step | return | episode length |")
+    print("| configuration | model steps / replan | CPU s per control step | return | episode length |")
     print("|---|---:|---:|---:|---:|")
     for name, settings in configs.items():
         td = env.reset(instances.clone())

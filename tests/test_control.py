@@ -210,13 +210,13 @@ def _mpc_case(env_cfg, n: int, max_steps: int, seed: int):
 
 
 def test_mpc_beats_zero_random_and_gradient_only_on_the_gyre_short():
-    env, instances, zero, rand = _mpc_case(GYRE_PARAM, n=6, max_steps=250, seed=11)
-    ours = float(_returns(mpc(env, env.reset(instances.clone()), horizon=80, iterations=3, candidates=64)).mean())
-    gradient_only = float(
-        _returns(mpc(env, env.reset(instances.clone()), settings=CRUDE_MPC["gyre"], iterations=10)).mean()
-    )
+    """Small budgets, short episodes (the full-episode defaults are the slow test below)."""
+    env, instances, zero, rand = _mpc_case(GYRE_PARAM, n=4, max_steps=120, seed=11)
+    sampling = mpc(env, env.reset(instances.clone()), horizon=60, iterations=2, candidates=32, elites=8)
+    gradient_only = mpc(env, env.reset(instances.clone()), settings=CRUDE_MPC["gyre"], horizon=30, iterations=5)
+    ours, theirs = float(_returns(sampling).mean()), float(_returns(gradient_only).mean())
     assert ours > zero and ours > rand
-    assert ours > gradient_only, (ours, gradient_only)
+    assert ours > theirs, (ours, theirs)
 
 
 def test_mpc_beats_zero_and_random_on_ks_short():
@@ -339,7 +339,7 @@ def test_cli_entry_point_fails_in_one_line(tmp_path):
         [sys.executable, "-m", "hyperrl.control", str(tmp_path), "--episodes", "4", "--out", str(tmp_path / "o")],
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=600,  # importing torch on a loaded 2-core machine can take minutes
     )
     assert result.returncode == 2
     assert result.stderr.startswith("error: ") and result.stderr.count("\n") == 1

@@ -108,7 +108,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     with_open_loop = args.open_loop == "yes" or (args.open_loop == "auto" and system == "gyre")
     env_name = runs[0].env_name
     logger.info("%s: %d policies, %d instances, MPC %s", env_name, len(runs), args.episodes, settings)
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     results, env = compare(
         runs,
         episodes=args.episodes,
@@ -132,6 +132,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "runs": [str(run.path) for run in runs],
         "seeds_present": seeds_present,
         "wall_seconds": time.perf_counter() - start,
+        "cpu_seconds": time.process_time() - cpu_start,
         "threads": args.threads,
         "machine": f"{platform.machine()} {platform.processor() or ''} torch {torch.__version__}".strip(),
         "command": "python -m hyperrl.control " + " ".join(sys.argv[1:] if argv is None else argv),

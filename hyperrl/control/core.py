@@ -40,20 +40,24 @@ logger = logging.getLogger(__name__)
 
 # The defaults of :func:`mpc`, per system, chosen by measurement (README of docs/results/cpu-quick/optimal-control).
 DEFAULT_MPC: dict[str, PlannerSettings] = {
+    # Cross-entropy sampling: 256 smooth candidate plans of 150 steps per instance, 4 refits per re-planning,
+    # a quarter of the samples kept at the initial spread (restarts), the pursuit plan as an extra candidate
+    # and a straight-run cost-to-go at the horizon. Gradient polish (gradient_steps > 0) did not pay here
+    # (benchmarks/mpc.py: no better return at 3x the compute), so it is off by default.
     "gyre": PlannerSettings(
         horizon=150,
         iterations=4,
         replan_every=5,
-        candidates=128,
+        candidates=256,
         elites=16,
         knot_spacing=10,
-        init_std=0.5,
+        init_std=0.8,
         min_std=0.05,
-        gradient_steps=10,
-        refine=1,
+        explore=0.25,
+        gradient_steps=0,
+        refine=4,
         lr=0.1,
         terminal_weight=1.0,
-        soft_termination=None,
         pursuit=True,
     ),
     "ks": PlannerSettings(horizon=10, iterations=15, replan_every=5, lr=0.1),
@@ -109,17 +113,18 @@ def drive(
     """Step the real env ``steps`` times from ``td`` with ``act(td, k) -> action``; ``(rollout, controller s)``.
 
     The rollout has ``env.rollout``'s keys and shape ``(*batch, steps)``. The second value is the wall
-    time spent inside ``act`` (the controller's online compute), in seconds.
+    CPU time of this process spent inside ``act`` (the controller's online compute), in seconds: on a
+    shared machine the wall time also counts the time other processes held the cores, CPU time does not.
     """
     records = []
     seconds = 0.0
     batch_dims = len(env.batch_size)
     for k in tqdm(range(steps), desc=desc, disable=not progress, leave=False):
-        start = time.perf_counter()
+        start = time.process_time()
         action = act(td, k)
-        seconds += time.perf_counter() - start
+        seconds += time.process_time() - start
         td = td.clone(False)
-        td.set("action", action.detach().to(env.dtype).reshape(*env.batch_size, env.action_dim))
+        td.set("action", action.detach().to(env.device, env.dtype).reshape(*env.batch_size, env.action_dim))
         td = env.step(td)
         records.append(td)
         td = step_mdp(td, keep_other=True)
@@ -146,7 +151,7 @@ def replay(env: ParametricEnv, td: TensorDictBase | None, actions: torch.Tensor)
 def policy_rollout(
     env: ParametricEnv, td: TensorDictBase | None, policy, *, progress: bool = False
 ) -> tuple[TensorDictBase, float]:
-    """The deterministic ``policy``'s episode from ``td``; ``(rollout, seconds in the policy)``."""
+    """The deterministic ``policy``'s episode from ``td``; ``(rollout, CPU seconds in the policy)``."""
     td, k0 = _start(env, td)
 
     def act(current: TensorDictBase, _k: int) -> torch.Tensor:
@@ -181,7 +186,7 @@ def open_loop(
     iterate is rolled out through the real env's ``step``; the rollout has ``env.rollout``'s keys and shape
     ``(*batch, T)``. ``soft_termination`` is the gyre goal surrogate's temperature for the gradient (``None``:
     the exact, piecewise-constant termination). With ``return_seconds`` the result is
-    ``(rollout, planning seconds)``.
+    ``(rollout, planning CPU seconds)``.
 
     Example:
         >>> from hyperrl.envs import GyreEnv
@@ -197,7 +202,7 @@ def open_loop(
     td, k0 = _start(env, td)
     model = planning_model(env)
     horizon = env.max_steps - k0
-    start = time.perf_counter()
+    start = time.process_time()
     zeros = torch.zeros(env.n_envs, 1, horizon, env.action_dim, dtype=env.dtype, device=env.device)
     plans, _ = gradient_plan(
         model,
@@ -209,7 +214,7 @@ def open_loop(
         lr=lr,
         soft_termination=soft_termination,
     )
-    seconds = time.perf_counter() - start
+    seconds = time.process_time() - start
     rollout = replay(env, td, plans[:, 0])
     return (rollout, seconds) if return_seconds else rollout
 
@@ -236,7 +241,7 @@ def mpc(
     take the system's :data:`DEFAULT_MPC` (gyre: cross-entropy sampling plus gradient refinement; KS:
     gradient only); ``settings`` replaces those defaults, ``overrides`` are further
     :class:`~hyperrl.control.planners.PlannerSettings` fields. ``seed`` seeds the sampling. Returns the
-    rollout (``env.rollout``'s keys, shape ``(*batch, T)``), or ``(rollout, planning seconds)`` with
+    rollout (``env.rollout``'s keys, shape ``(*batch, T)``), or ``(rollout, planning CPU seconds)`` with
     ``return_seconds``.
 
     Example:

@@ -6,8 +6,9 @@
   one row per trained policy (``seed`` = its training seed) and per reference controller (``mpc``,
   ``open_loop``, ``zero``, ``random``; empty seed). ``normalized = (R - R_random) / (R_mpc - R_random)``
   is the share of the improvement over random actions that MPC achieves which the row reaches;
-  ``seconds_per_step`` is the controller's online wall time per control step for the whole batch of N
-  instances (a policy's forward pass, MPC's planning), over the steps until the last episode ended;
+  ``seconds_per_step`` is the controller's online compute per control step for the whole batch of N
+  instances (a policy's forward pass, MPC's planning), in CPU seconds of the process (robust to other
+  processes sharing the machine), over the steps until the last episode ended;
 - ``oc_episodes.csv``: one row per controller and instance (return, length, the instance's mu and its
   initial observation), which shows that every row faced the same instances;
 - ``oc_gap.md`` (table per agent, mean and spread over seeds), ``oc_gap.png`` (bar chart) and
@@ -17,6 +18,7 @@
 from __future__ import annotations
 
 import csv
+import inspect
 import json
 import logging
 import math
@@ -25,7 +27,7 @@ import shutil
 import tempfile
 import time
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,7 +38,7 @@ from tensordict import TensorDictBase
 from hyperrl.cli import UsageError
 from hyperrl.control.core import mpc, open_loop, policy_rollout, replay, start_state
 from hyperrl.control.planners import PlannerSettings
-from hyperrl.envs import ParametricEnv, make_env
+from hyperrl.envs import SYSTEMS, ParametricEnv, make_env
 from hyperrl.evaluation import rollout_returns
 from hyperrl.policy import POLICY_FILE, load_policy, read_policy_record
 
@@ -115,11 +117,30 @@ def find_policy_runs(paths: Sequence[str | Path], *, include_unfinished: bool = 
     if len(by_env) > 1:
         listing = ", ".join(f"{name} ({count} runs)" for name, count in sorted(by_env.items()))
         raise UsageError(f"the runs belong to different envs: {listing}; compare one env at a time")
-    reference = runs[0].env_cfg
+    reference = _effective_env_config(runs[0].env_cfg)
     for run in runs[1:]:
-        if run.env_cfg != reference:
+        if _effective_env_config(run.env_cfg) != reference:
             raise UsageError(f"{run.path} was trained on a different {run.env_name} configuration than {runs[0].path}")
     return sorted(runs, key=_run_order)
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    return float(value) if isinstance(value, int | float) and not isinstance(value, bool) else value
+
+
+def _effective_env_config(env_cfg: Mapping[str, Any]) -> dict[str, Any]:
+    """``env_cfg`` with the env constructor's defaults filled in, so that an older record that left a key to
+    its default and a newer one that spells it out compare equal when they describe the same env."""
+    cls = SYSTEMS.get(str(env_cfg.get("system")))
+    full: dict[str, Any] = {}
+    if cls is not None:
+        for name, parameter in inspect.signature(cls.__init__).parameters.items():
+            if parameter.default is not inspect.Parameter.empty and name not in ("batch_size", "device", "seed"):
+                full[name] = parameter.default
+    full.update(env_cfg)
+    return {k: _plain(v) for k, v in full.items()}
 
 
 def _run_order(run: PolicyRun) -> tuple:
@@ -274,8 +295,9 @@ def format_markdown(rows: Sequence[dict[str, Any]], meta: dict[str, Any]) -> str
         "",
         "return: trained agents, mean ± std over seeds of each seed's mean over the instances; references, mean ± "
         "std over the instances. normalized = (R - R_random) / (R_mpc - R_random), per seed, then mean ± std "
-        f"over seeds. seconds per step: the controller's online wall time per control step for the batch of {n} "
-        "instances (policy forward pass, or MPC planning; open loop: its one optimisation spread over the steps).",
+        f"over seeds. seconds per step: the controller's online compute (CPU seconds) per control step for the "
+        f"batch of {n} instances (policy forward pass, or MPC planning; open loop: its one optimisation spread "
+        "over the steps).",
         "",
     ]
     return "\n".join(lines)

@@ -159,6 +159,7 @@ def horizon_return(
     *,
     terminal_weight: float = 0.0,
     soft_termination: float | None = None,
+    gradient_window: int | None = None,
 ) -> torch.Tensor:
     """The return of the plans ``actions`` ``(..., H, action_dim)`` from ``state`` at control step ``k0``.
 
@@ -166,7 +167,10 @@ def horizon_return(
     (``k >= max_steps``) do not count. With ``soft_termination=None`` the goal termination is exact (a
     terminated plan collects no further reward, as in the env); with a temperature it is the smooth
     :meth:`GyreModel.soft_alive`, for gradients. ``terminal_weight`` times the model's ``cost_to_go`` of the
-    last state is subtracted from plans that are still running when the horizon ends.
+    last state is subtracted from plans that are still running when the horizon ends. ``gradient_window``
+    truncates backpropagation through time: the state is detached every ``gradient_window`` steps, so an
+    action's gradient sees the costs of its own window only (the value is unchanged). On a chaotic system
+    this bounds the growth of the gradient with the horizon.
 
     Example:
         >>> import torch
@@ -183,6 +187,8 @@ def horizon_return(
     alive = torch.ones(batch_shape, dtype=actions.dtype, device=actions.device)
     total = torch.zeros(batch_shape, dtype=actions.dtype, device=actions.device)
     for j in range(steps):
+        if gradient_window and j and j % gradient_window == 0:
+            state = state.detach()
         state, reward, terminated = model.step(state, k0 + j, actions[..., j, :], params)
         total = total + alive * reward
         if soft_termination is None:

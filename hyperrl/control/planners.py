@@ -32,7 +32,9 @@ class PlannerSettings:
     ``candidates > 0``: ``iterations`` rounds of the cross-entropy method with ``candidates`` plans per
     instance (the ``elites`` best refit a Gaussian around the plan; its noise is piecewise linear between
     knots ``knot_spacing`` steps apart, so sampled plans are smooth), then ``gradient_steps`` Adam steps on
-    the ``refine`` best plans. ``candidates == 0``: ``iterations`` Adam steps on the warm-started plan.
+    the ``refine`` best plans (the ``refine`` best plans of a round are also carried into the next one).
+    ``candidates == 0``: ``iterations`` Adam steps on the warm-started plan. ``explore`` is the share of the
+    samples drawn with the initial spread ``init_std`` instead of the refit one (restarts).
     ``terminal_weight`` scales the model's cost-to-go estimate at the horizon's end; ``soft_termination``
     is the temperature of the smooth goal surrogate used by the gradient steps (``None``: exact).
     """
@@ -52,6 +54,7 @@ class PlannerSettings:
     soft_termination: float | None = None
     pursuit: bool = False
     explore: float = 0.0
+    gradient_window: int | None = None
 
     def validate(self) -> None:
         for name in ("horizon", "iterations", "replan_every"):
@@ -63,8 +66,10 @@ class PlannerSettings:
             raise ValueError("mpc: candidates and gradient_steps must be >= 0")
         if self.candidates and not (1 <= self.elites <= self.candidates):
             raise ValueError(f"mpc: elites must be in [1, candidates={self.candidates}], got {self.elites}")
-        if self.candidates and not (1 <= self.refine <= self.elites):
+        if self.refine < 1 or (self.candidates and self.gradient_steps and self.refine > self.elites):
             raise ValueError(f"mpc: refine must be in [1, elites={self.elites}], got {self.refine}")
+        if self.gradient_window is not None and self.gradient_window < 1:
+            raise ValueError(f"mpc: gradient_window must be >= 1 or None, got {self.gradient_window}")
         if not 0 <= self.explore <= 1:
             raise ValueError(f"mpc: explore must be a fraction in [0, 1], got {self.explore}")
         if not (self.knot_spacing >= 1 and self.init_std > 0 and self.min_std >= 0 and self.lr > 0):
@@ -78,7 +83,8 @@ class PlannerSettings:
         """Planning-model steps per instance and re-planning (a backward pass counted as two forwards)."""
         if not self.candidates:
             return 3 * self.iterations * self.horizon
-        return self.horizon * (self.iterations * self.candidates + (3 * self.gradient_steps + 1) * self.refine)
+        polish = (3 * self.gradient_steps + 1) * self.refine if self.gradient_steps else 0
+        return self.horizon * (self.iterations * self.candidates + polish)
 
 
 def gradient_plan(
@@ -92,6 +98,7 @@ def gradient_plan(
     lr: float,
     terminal_weight: float = 0.0,
     soft_termination: float | None = None,
+    gradient_window: int | None = None,
     decay: bool = True,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """``steps`` Adam steps on the tanh parameters of ``plans`` ``(B, n, H, d)``; the best plans seen.
@@ -138,6 +145,7 @@ def gradient_plan(
                 params_b,
                 terminal_weight=terminal_weight,
                 soft_termination=soft_termination,
+                gradient_window=gradient_window,
             )
         if exact:
             keep_best(actions.detach(), returns.detach())
@@ -233,7 +241,7 @@ def cem_plan(
         # The refit spread, read off at the knots, with a floor so the search never collapses to a point.
         knot_steps = torch.clamp(torch.arange(n_knots, device=warm.device) * settings.knot_spacing, max=H - 1)
         std = torch.clamp(elites.std(dim=1)[:, knot_steps], min=settings.min_std)
-        carry = elites[:, : max(1, settings.refine)]
+        carry = elites[:, : min(settings.refine, settings.elites)]
     return elites, returns
 
 
@@ -262,6 +270,7 @@ def plan(
             lr=settings.lr,
             terminal_weight=settings.terminal_weight,
             soft_termination=settings.soft_termination,
+            gradient_window=settings.gradient_window,
         )
         return plans[:, 0]
     extra = pursuit_plan(model, state, k0, warm.shape[1], params)[:, None] if settings.pursuit else None
@@ -277,6 +286,7 @@ def plan(
             lr=settings.lr,
             terminal_weight=settings.terminal_weight,
             soft_termination=settings.soft_termination,
+            gradient_window=settings.gradient_window,
         )
         elites = torch.cat((refined, elites), dim=1)
         returns = torch.cat((refined_returns, returns), dim=1)
