@@ -9,6 +9,7 @@
 #   benchmarks/gpu_check.sh                      # on cuda
 #   benchmarks/gpu_check.sh --device cpu --tiny  # the same steps, tiny, on CPU (< 2 min on an idle 2-core CPU)
 #   benchmarks/gpu_check.sh --out DIR            # keep logs and slices in DIR (default: a fresh temporary folder)
+# Each step has a timeout; GPU_CHECK_TIMEOUT_SCALE (default 1) multiplies them on a loaded machine.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -38,6 +39,10 @@ if [[ -n "$out" && -e "$out" && -n "$(ls -A "$out" 2>/dev/null)" ]]; then
 fi
 out="${out:-$(mktemp -d -t gpu_check.XXXXXX)}"
 mkdir -p "$out"
+scale="${GPU_CHECK_TIMEOUT_SCALE:-1}"
+if [[ ! "$scale" =~ ^[0-9]+$ || "$scale" -lt 1 ]]; then
+  echo "error: gpu_check.sh: GPU_CHECK_TIMEOUT_SCALE must be a positive integer, got '$scale'" >&2; exit 2
+fi
 start=$SECONDS
 stamp() { echo "[gpu_check $(( SECONDS - start )) s] $*"; }
 stamp "device $device, tiny $tiny, logs in $out"
@@ -45,7 +50,7 @@ python -c "import torch; print('torch', torch.__version__, '|', torch.cuda.get_d
 
 # ---- 1. tests marked cuda (on the chosen device)
 stamp "tests marked cuda"
-HYPERRL_TEST_DEVICE="$device" timeout 300 python -m pytest -q -m cuda tests/test_cuda.py 2>&1 | tail -n 3
+HYPERRL_TEST_DEVICE="$device" timeout $(( 300 * scale )) python -m pytest -q -m cuda tests/test_cuda.py 2>&1 | tail -n 3
 
 # ---- 2. benchmarks
 if [[ $tiny == 1 ]]; then
@@ -56,10 +61,10 @@ else
   update_args=(--no-settings --repeats 3)
 fi
 stamp "benchmarks/envs.py"
-timeout 240 python benchmarks/envs.py --device "$device" "${env_args[@]}" >"$out/envs.log" 2>&1
+timeout $(( 240 * scale )) python benchmarks/envs.py --device "$device" "${env_args[@]}" >"$out/envs.log" 2>&1
 grep -E "^\| (ks|gyre) |^speedup_vs_reference" "$out/envs.log"
 stamp "benchmarks/updates.py"
-timeout 240 python benchmarks/updates.py --device "$device" --agents hyperl td3 "${update_args[@]}" >"$out/updates.log" 2>&1
+timeout $(( 240 * scale )) python benchmarks/updates.py --device "$device" --agents hyperl td3 "${update_args[@]}" >"$out/updates.log" 2>&1
 grep -E "^\| (hyperl|td3) \| (ks|gyre) \| [0-9]|ratio_vs_plain_torch:" "$out/updates.log"
 
 # ---- 3. slices of the paper protocol
@@ -79,7 +84,7 @@ for env in ks_param gyre_param; do
     [[ $tiny == 1 && $env == ks_param ]] && extra+=(env.burn_in=1.0)
     dir="$out/slices/$env/$agent"
     # On a GPU the four run side by side (16 cores; each slice is bound by kernel launches on its own core).
-    timeout 420 python train.py "${common[@]}" "env=$env" "agent=$agent" "${extra[@]}" "hydra.run.dir=$dir" \
+    timeout $(( 420 * scale )) python train.py "${common[@]}" "env=$env" "agent=$agent" "${extra[@]}" "hydra.run.dir=$dir" \
       >"$out/slice_${env}_${agent}.log" 2>&1 &
     if [[ $tiny == 1 ]]; then  # one at a time on a CPU
       wait $! || { echo "error: gpu_check.sh: slice $env/$agent failed (see $out)" >&2; exit 1; }
