@@ -48,7 +48,8 @@ def rows(path: Path) -> list[dict[str, str]]:
 
 def summary(path: Path) -> dict:
     data = json.loads(path.read_text())
-    data.pop("seconds")
+    for key in ("seconds", "code"):  # wall time, and the git version: others may commit while the test runs
+        data.pop(key, None)
     return data
 
 
