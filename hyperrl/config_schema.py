@@ -30,7 +30,7 @@ import logging
 import operator
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import MISSING as NO_DEFAULT
 from dataclasses import dataclass, field
 from typing import Any, Union
@@ -69,7 +69,7 @@ def _schema_type(hint: Any) -> Any:
     """The annotation OmegaConf can check for ``hint``; ``None`` where it cannot express it.
 
     Tuples become lists (yaml and the command line write lists; the library converts them back),
-    ``X | None`` becomes ``Optional[X]`` and a union of primitives stays a union.
+    ``X | None`` stays optional and a union of primitives stays a union.
     """
     if hint in _PRIMITIVES or hint is Any:
         return hint
@@ -118,16 +118,19 @@ def _make_schema(name: str, specs: list[tuple[str, Any, Any]], doc: str) -> type
     return cls
 
 
-def dataclass_schema(name: str, source: type, leading: list[tuple[str, Any, Any]] = ()) -> type:
+def dataclass_schema(name: str, source: type, leading: Sequence[tuple[str, Any, Any]] = ()) -> type:
     """The schema of dataclass ``source``: its fields, typed for OmegaConf, with their defaults."""
     hints = typing.get_type_hints(source)
     specs = list(leading)
     for f in dataclasses.fields(source):
         hint = _schema_type(hints[f.name])
-        default = f.default if f.default is not NO_DEFAULT else f.default_factory()  # type: ignore[misc]
+        if f.default is not NO_DEFAULT:
+            default = f.default
+        else:
+            default = f.default_factory() if f.default_factory is not NO_DEFAULT else NO_DEFAULT  # type: ignore[misc]
         if hint is None:  # a type OmegaConf cannot check: the library validates the value itself
             hint = Any
-        if hint is Any and not _plain(default):
+        if hint is Any and default is not NO_DEFAULT and not _plain(default):
             log.debug("%s.%s: default %r is not a config value; the key is left out", source.__name__, f.name, default)
             continue
         specs.append((f.name, hint, default))
