@@ -72,7 +72,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from plain_td3 import PlainTD3, batch_tensors  # noqa: E402
 
-from hyperrl.agents import AGENTS, Agent, SingleCriticActorTD3Loss, build_agent  # noqa: E402
+from hyperrl.agents import AGENTS, Agent, Optimizers, SingleCriticActorTD3Loss, build_agent  # noqa: E402
 from hyperrl.envs import GyreEnv, KSEnv  # noqa: E402
 from hyperrl.envs.base import ParametricEnv  # noqa: E402
 from hyperrl.nets.hyper import PAPER_EMBEDDING, HyperMainNet  # noqa: E402
@@ -179,13 +179,13 @@ def plain_cycle(plain: PlainTD3, b: dict[str, torch.Tensor], delay: int) -> Call
     return cycle
 
 
-def adam_optimizers(agent: Agent, **kwargs: Any) -> tuple[torch.optim.Optimizer, torch.optim.Optimizer]:
+def adam_optimizers(agent: Agent, **kwargs: Any) -> Optimizers:
     """``agent.optimizers()`` with extra Adam keywords (``foreach=True`` / ``fused=True``)."""
     actor_params = list(agent.loss.actor_network_params.flatten_keys().values())
     critic_params = list(agent.loss.qvalue_network_params.flatten_keys().values())
-    return (
-        torch.optim.Adam(actor_params, lr=agent.config.actor_lr, **kwargs),
-        torch.optim.Adam(critic_params, lr=agent.config.critic_lr, **kwargs),
+    return Optimizers(
+        actor=torch.optim.Adam(actor_params, lr=agent.config.actor_lr, **kwargs),
+        critic=torch.optim.Adam(critic_params, lr=agent.config.critic_lr, **kwargs),
     )
 
 
