@@ -39,6 +39,7 @@ if [[ -n "$out" && -e "$out" && -n "$(ls -A "$out" 2>/dev/null)" ]]; then
 fi
 out="${out:-$(mktemp -d -t gpu_check.XXXXXX)}"
 mkdir -p "$out"
+trap 'echo "error: gpu_check.sh: the step at line $LINENO failed (logs in $out)" >&2' ERR
 scale="${GPU_CHECK_TIMEOUT_SCALE:-1}"
 if [[ ! "$scale" =~ ^[0-9]+$ || "$scale" -lt 1 ]]; then
   echo "error: gpu_check.sh: GPU_CHECK_TIMEOUT_SCALE must be a positive integer, got '$scale'" >&2; exit 2
@@ -98,4 +99,7 @@ for pid in "${pids[@]+"${pids[@]}"}"; do
 done
 stamp "projection"
 python benchmarks/paper_projection.py "$out"/slices/*/* | tee "$out/projection.log"
+if [[ $tiny == 1 ]]; then
+  echo "(tiny mode: 20-step episodes and 2 updates per episode; the projection only shows that the path works)"
+fi
 stamp "done"
