@@ -56,7 +56,7 @@ HYPERRL_TEST_DEVICE="$device" timeout $(( 300 * scale )) python -m pytest -q -m 
 # ---- 2. benchmarks
 if [[ $tiny == 1 ]]; then
   env_args=(--quick --batch-sizes 1 256)
-  update_args=(--quick --seconds 0.1 --repeats 2 --no-settings --systems ks)
+  update_args=(--quick --seconds 0.1 --repeats 2 --no-settings --no-check --systems ks)
 else
   env_args=(--batch-sizes 1 256 4096 --repeats 3)
   update_args=(--no-settings --repeats 3)
