@@ -104,17 +104,15 @@ def bare_loop(env: ParametricEnv, seed: int) -> Callable[[], None]:
 
 
 def collector_run(env: ParametricEnv, policy, device: torch.device, **options) -> tuple[Collector, Callable[[], None]]:
-    """The trainer's collector over ``env`` and one call of it (``n_envs`` whole episodes)."""
-    collector = Collector(
-        TransformedEnv(env, InitTracker()),
-        policy,
+    """The trainer's collector over ``env`` (``options`` override its keywords) and one call of it."""
+    kwargs = dict(
         frames_per_batch=env.n_envs * env.max_steps,
         total_frames=-1,
         reset_at_each_iter=True,
         device=device,
         storing_device=device,
-        **options,
     )
+    collector = Collector(TransformedEnv(env, InitTracker()), policy, **{**kwargs, **options})
     iterator = iter(collector)
 
     def run() -> None:
@@ -172,6 +170,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--repeats", type=int, default=3, help="windows per item (best is kept)")
     parser.add_argument("--threads", type=int, default=1, help="torch.set_num_threads (default 1, as train.py)")
     parser.add_argument("--compile", action="store_true", help="also time the collector with compile_policy=True")
+    parser.add_argument(
+        "--prototypes", action="store_true", help="also time collector settings that would change the numbers"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true", help="smoke run: 50-step episodes, n_envs 1 and 10")
     args = parser.parse_args(argv)
@@ -215,7 +216,14 @@ def main(argv: list[str] | None = None) -> int:
             bare = Timed("bare", bare_loop(env_bare, args.seed), env_bare.n_envs * env_bare.max_steps)
             items, collectors = [bare], []
             for agent_name in args.agents:
-                variants = [("", {})] + ([(" compile_policy", {"compile_policy": True})] if args.compile else [])
+                variants = [("", {})]
+                if args.compile:
+                    variants.append((" compile_policy", {"compile_policy": True}))
+                if args.prototypes:
+                    # Not the trainer's: without reset_at_each_iter, the collector's own reset of the envs
+                    # that end at the last frame starts the next collection, so a KS collection burns in
+                    # once instead of twice. It draws fewer random numbers, hence other episodes.
+                    variants.append((" prototype reset_at_each_iter=False", {"reset_at_each_iter": False}))
                 for label, options in variants:
                     env = new_env(system, n_envs, args.max_steps, device, args.seed)
                     agent = build_agent(agent_name, env, device=device)
