@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 import torch
 from smoke_config import make_cfg
+from test_train_resume import killed_after_checkpoints
 
 import hyperrl.trainer as trainer
 from hyperrl.agents import build_agent
@@ -84,7 +85,7 @@ def _rows(path: Path) -> list[dict[str, str]]:
 
 
 @pytest.mark.parametrize("env", ["gyre_param", "ks_param"])
-def test_smoke_run_and_resume_on_the_device(tmp_path, monkeypatch, env):
+def test_smoke_run_and_resume_on_the_device(tmp_path, env):
     overrides = [f"env={env}", "agent=hyperl", f"device={DEVICE}"] + (["env.burn_in=5.0"] if env == "ks_param" else [])
     trainer.train(make_cfg(*overrides), tmp_path / "full")
     reference = _rows(tmp_path / "full" / "metrics.csv")
@@ -92,20 +93,7 @@ def test_smoke_run_and_resume_on_the_device(tmp_path, monkeypatch, env):
     checkpoint = torch.load(tmp_path / "full" / "checkpoint.pt", map_location="cpu", weights_only=False)
     assert checkpoint["progress"]["episodes"] == 6
 
-    real_save, saves = trainer._atomic_save, {"n": 0}
-
-    class Interrupted(Exception):
-        pass
-
-    def save_then_die(obj, path):
-        real_save(obj, path)
-        saves["n"] += 1
-        if saves["n"] == 2:
-            raise Interrupted
-
-    monkeypatch.setattr(trainer, "_atomic_save", save_then_die)
-    with pytest.raises(Interrupted):
+    with killed_after_checkpoints(2):
         trainer.train(make_cfg(*overrides), tmp_path / "cut")
-    monkeypatch.setattr(trainer, "_atomic_save", real_save)
     trainer.train(make_cfg(*overrides, "resume=true"), tmp_path / "cut")
     assert _rows(tmp_path / "cut" / "metrics.csv") == reference

@@ -17,7 +17,7 @@ import torch
 from smoke_config import make_cfg
 from tensordict import TensorDict
 from test_train import run_cli
-from test_train_resume import Interrupted, read_rows
+from test_train_resume import killed_after_checkpoints, read_rows
 from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl.objectives import SACLoss
 
@@ -198,26 +198,15 @@ def test_smoke_run_of_both_sac_agents_on_every_env(tmp_path, agent, env):
     ("agent", "env"),
     [("hyperl_sac", "gyre_param"), pytest.param("hyperl_sac", "ks_param", marks=pytest.mark.slow), ("sac", "gyre")],
 )
-def test_resume_after_checkpoint_matches_uninterrupted(tmp_path, monkeypatch, agent, env):
+def test_resume_after_checkpoint_matches_uninterrupted(tmp_path, agent, env):
     longer = "protocol.total_episodes=10"  # 5 iterations: cut after the third, two after updates began
     cfg = make_cfg(f"env={env}", f"agent={agent}", longer)
     trainer.train(cfg, tmp_path / "full")
     reference = read_rows(tmp_path / "full" / "metrics.csv")
     assert len(reference) == cfg.protocol.total_episodes
 
-    real_save = trainer._atomic_save
-    saves = {"n": 0}
-
-    def save_then_die(obj, path):
-        real_save(obj, path)
-        saves["n"] += 1
-        if saves["n"] == 3:  # after the first updates, so that optimiser and alpha states matter
-            raise Interrupted
-
-    monkeypatch.setattr(trainer, "_atomic_save", save_then_die)
-    with pytest.raises(Interrupted):
+    with killed_after_checkpoints(3):  # after the first updates, so that optimiser and alpha states matter
         trainer.train(cfg, tmp_path / "cut")
-    monkeypatch.setattr(trainer, "_atomic_save", real_save)
     assert 0 < int(read_rows(tmp_path / "cut" / "metrics.csv")[-1]["updates"])
     assert len(read_rows(tmp_path / "cut" / "metrics.csv")) < len(reference)
     trainer.train(make_cfg(f"env={env}", f"agent={agent}", longer, "resume=true"), tmp_path / "cut")

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 from smoke_config import ROOT, make_cfg
-from test_train_resume import Interrupted, read_rows
+from test_train_resume import killed_after_checkpoints, read_rows
 
 import hyperrl.trainer as trainer
 
@@ -21,22 +21,11 @@ def test_auto_resume_skips_a_finished_run(tmp_path):
     assert {p.name: p.stat().st_mtime_ns for p in run_dir.iterdir()} == stamps  # nothing was touched
 
 
-def test_auto_resume_continues_an_interrupted_run(tmp_path, monkeypatch):
+def test_auto_resume_continues_an_interrupted_run(tmp_path):
     trainer.train(make_cfg("agent=hyperl"), tmp_path / "full")
     reference = read_rows(tmp_path / "full" / "metrics.csv")
-    real_save = trainer._atomic_save
-    saves = {"n": 0}
-
-    def save_then_die(obj, path):
-        real_save(obj, path)
-        saves["n"] += 1
-        if saves["n"] == 2:
-            raise Interrupted
-
-    monkeypatch.setattr(trainer, "_atomic_save", save_then_die)
-    with pytest.raises(Interrupted):
+    with killed_after_checkpoints(2):
         trainer.train(make_cfg("agent=hyperl", "resume=auto"), tmp_path / "cut")
-    monkeypatch.setattr(trainer, "_atomic_save", real_save)
     assert not (tmp_path / "cut" / "summary.json").exists()
     summary = trainer.train(make_cfg("agent=hyperl", "resume=auto"), tmp_path / "cut")
     assert not summary.get("skipped")

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import csv
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -24,26 +26,34 @@ class Interrupted(Exception):
     pass
 
 
+@contextmanager
+def killed_after_checkpoints(n: int) -> Iterator[None]:
+    """Run the body (a ``train`` call) and interrupt it right after its ``n``-th checkpoint write."""
+    real_save, saves = trainer._atomic_save, {"n": 0}
+
+    def save_then_die(obj, path):
+        real_save(obj, path)
+        saves["n"] += 1
+        if saves["n"] == n:
+            raise Interrupted
+
+    trainer._atomic_save = save_then_die
+    try:
+        with pytest.raises(Interrupted):
+            yield
+    finally:
+        trainer._atomic_save = real_save
+
+
 @pytest.mark.parametrize("env", ["gyre_param", "ks_param"])
-def test_resume_after_checkpoint_matches_uninterrupted(tmp_path, monkeypatch, env):
+def test_resume_after_checkpoint_matches_uninterrupted(tmp_path, env):
     cfg = make_cfg(f"env={env}", "agent=hyperl")
     trainer.train(cfg, tmp_path / "full")
     reference = read_rows(tmp_path / "full" / "metrics.csv")
     assert len(reference) == cfg.protocol.total_episodes
 
-    real_save = trainer._atomic_save
-    saves = {"n": 0}
-
-    def save_then_die(obj, path):
-        real_save(obj, path)
-        saves["n"] += 1
-        if saves["n"] == 2:
-            raise Interrupted
-
-    monkeypatch.setattr(trainer, "_atomic_save", save_then_die)
-    with pytest.raises(Interrupted):
+    with killed_after_checkpoints(2):
         trainer.train(cfg, tmp_path / "cut")
-    monkeypatch.setattr(trainer, "_atomic_save", real_save)
     assert len(read_rows(tmp_path / "cut" / "metrics.csv")) < len(reference)
     trainer.train(make_cfg(f"env={env}", "agent=hyperl", "resume=true"), tmp_path / "cut")
     assert read_rows(tmp_path / "cut" / "metrics.csv") == reference
