@@ -60,34 +60,26 @@ def _configs(system: str) -> dict[str, PlannerSettings | str]:
     configs: dict[str, PlannerSettings | str] = {"zero": "zero", "crude (issue)": CRUDE_MPC[system]}
     if system == "gyre":
         configs["open_loop"] = "open_loop"
-        configs["gradient only, default horizon"] = PlannerSettings(
-            horizon=base.horizon, iterations=25, replan_every=base.replan_every, lr=0.1
-        )
-        configs["sampling only"] = replace(base, gradient_steps=0)
+        configs["gradient polish (3 Adam steps on 4 best)"] = replace(base, gradient_steps=3, refine=4)
         configs["no pursuit candidate"] = replace(base, pursuit=False)
         configs["no cost-to-go"] = replace(base, terminal_weight=0.0)
         configs["no restarts (explore=0)"] = replace(base, explore=0.0)
         configs["horizon 80"] = replace(base, horizon=80)
         configs["horizon 250"] = replace(base, horizon=250)
-        configs["replan every step, 1 iteration"] = replace(base, replan_every=1, iterations=1)
-        configs["gradient polish x3"] = replace(base, gradient_steps=3 * max(base.gradient_steps, 1))
-        configs["soft termination 0.002"] = replace(base, soft_termination=0.002)
-        configs["x0.5"] = replace(base, candidates=base.candidates // 2)
+        configs["x0.25 (256 candidates)"] = replace(base, candidates=base.candidates // 4)
+        configs["x0.5 (512 candidates)"] = replace(base, candidates=base.candidates // 2)
         configs["default"] = base
-        configs["x2"] = replace(base, candidates=2 * base.candidates)
-        configs["x4"] = replace(base, candidates=2 * base.candidates, iterations=2 * base.iterations)
-        configs["x8"] = replace(base, candidates=4 * base.candidates, iterations=2 * base.iterations)
+        configs["x2 (2048 candidates)"] = replace(base, candidates=2 * base.candidates)
+        configs["x2 (8 iterations)"] = replace(base, iterations=2 * base.iterations)
     else:
-        configs["horizon 5"] = replace(base, horizon=5, replan_every=min(base.replan_every, 5))
-        configs["horizon x2"] = replace(base, horizon=2 * base.horizon)
-        configs["replan every 2"] = replace(base, replan_every=2)
-        configs["cost-to-go 0.01"] = replace(base, terminal_weight=0.01)
-        configs["lr x3"] = replace(base, lr=3 * base.lr)
-        configs["lr /3"] = replace(base, lr=base.lr / 3)
-        configs["x0.5"] = replace(base, iterations=max(1, base.iterations // 2))
+        configs["horizon 10"] = replace(base, horizon=10)
+        configs["horizon 20"] = replace(base, horizon=20)
+        configs["truncated gradient, 10-step windows"] = replace(base, gradient_window=10)
+        configs["lr 0.1"] = replace(base, lr=0.1)
+        configs["x0.5 (8 iterations)"] = replace(base, iterations=8)
         configs["default"] = base
-        configs["x2"] = replace(base, iterations=2 * base.iterations)
-        configs["x4"] = replace(base, iterations=4 * base.iterations)
+        configs["x2 (30 iterations)"] = replace(base, iterations=2 * base.iterations)
+        configs["x2 (horizon 80)"] = replace(base, horizon=2 * base.horizon)
     return configs
 
 
@@ -95,7 +87,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", choices=sorted(ENVS), default="gyre_param")
     parser.add_argument("--instances", type=int, default=16)
-    parser.add_argument("--seed", type=int, default=777)
+    parser.add_argument("--seed", type=int, default=12345)
+    parser.add_argument("--max-steps", type=int, default=None, help="shorter episodes (KS: most cost is early)")
     parser.add_argument("--only", nargs="*", default=None, help="names of the configurations to run")
     parser.add_argument("--open-loop-iterations", type=int, default=150)
     parser.add_argument("--threads", type=int, default=1)
@@ -104,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     torch.set_flush_denormal(True)
     env_cfg = ENVS[args.env]
-    env = make_env(env_cfg, batch_size=args.instances, seed=args.seed)
+    env = make_env(env_cfg, batch_size=args.instances, seed=args.seed, max_steps=args.max_steps)
     instances = start_state(env, env.reset())
     configs = _configs(env_cfg["system"])
     if args.only:
@@ -113,7 +106,10 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"unknown configurations {sorted(unknown)}; known: {list(configs)}")
         configs = {k: v for k, v in configs.items() if k in args.only}
     rows = []
-    print(f"{args.env}: {args.instances} instances (seed {args.seed}), {torch.get_num_threads()} thread(s)")
+    print(
+        f"{args.env}: {args.instances} instances (seed {args.seed}), {env.max_steps} steps, "
+        f"{torch.get_num_threads()} thread(s)"
+    )
     print("| configuration | model steps / replan | CPU s per control step | return | episode length |")
     print("|---|---:|---:|---:|---:|")
     for name, settings in configs.items():

@@ -221,7 +221,7 @@ def test_mpc_beats_zero_random_and_gradient_only_on_the_gyre_short():
 
 def test_mpc_beats_zero_and_random_on_ks_short():
     env, instances, zero, rand = _mpc_case(KS_PARAM, n=3, max_steps=60, seed=5)
-    ours = float(_returns(mpc(env, env.reset(instances.clone()), iterations=5)).mean())
+    ours = float(_returns(mpc(env, env.reset(instances.clone()), horizon=10, iterations=5)).mean())
     assert ours > zero and ours > rand, (ours, zero, rand)
 
 

@@ -40,15 +40,16 @@ logger = logging.getLogger(__name__)
 
 # The defaults of :func:`mpc`, per system, chosen by measurement (README of docs/results/cpu-quick/optimal-control).
 DEFAULT_MPC: dict[str, PlannerSettings] = {
-    # Cross-entropy sampling: 256 smooth candidate plans of 150 steps per instance, 4 refits per re-planning,
-    # a quarter of the samples kept at the initial spread (restarts), the pursuit plan as an extra candidate
-    # and a straight-run cost-to-go at the horizon. Gradient polish (gradient_steps > 0) did not pay here
-    # (benchmarks/mpc.py: no better return at 3x the compute), so it is off by default.
+    # Cross-entropy sampling: 1024 smooth candidate plans of 150 steps per instance, 4 refits per
+    # re-planning, a quarter of the samples kept at the initial spread (restarts), the pursuit plan as an
+    # extra candidate and a straight-run cost-to-go at the horizon. 256 candidates missed a better route on
+    # some instances; 2048 gain 0.05%. A gradient polish of the best plans (gradient_steps > 0) did not pay
+    # (no better return at 3x the compute), so it is off by default (benchmarks/mpc.py).
     "gyre": PlannerSettings(
         horizon=150,
         iterations=4,
         replan_every=5,
-        candidates=256,
+        candidates=1024,
         elites=16,
         knot_spacing=10,
         init_std=0.8,
@@ -60,7 +61,11 @@ DEFAULT_MPC: dict[str, PlannerSettings] = {
         terminal_weight=1.0,
         pursuit=True,
     ),
-    "ks": PlannerSettings(horizon=10, iterations=15, replan_every=5, lr=0.1),
+    # Gradient MPC: 15 Adam steps (lr 0.3, tanh actions) on a 40-step (8 time units) horizon, re-planned every
+    # 5 steps from the shifted plan. Horizons of 10 and 20 lose 12% and 1.6%, a horizon of 80 loses 15% (the
+    # chaotic landscape gets rough), truncating the gradient to 10-step windows loses 17%, lr 0.1 loses 7%,
+    # 30 iterations gain 0.9% (benchmarks/mpc.py, 16 instances of 200 steps).
+    "ks": PlannerSettings(horizon=40, iterations=15, replan_every=5, lr=0.3),
 }
 
 # The crude gradient-only planners of the issue that asked for this module: the figures to beat.

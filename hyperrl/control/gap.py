@@ -303,30 +303,55 @@ def format_markdown(rows: Sequence[dict[str, Any]], meta: dict[str, Any]) -> str
     return "\n".join(lines)
 
 
-def plot_gap(rows: Sequence[dict[str, Any]], meta: dict[str, Any], path: Path) -> None:
-    """Bar chart of the normalised score per controller (seed means as bars, single seeds as dots)."""
+def plot_gap(rows: Sequence[dict[str, Any]], meta: dict[str, Any], path: Path, floor: float = -1.0) -> None:
+    """Bar chart of the normalised score per controller: the mean over seeds as a bar, each seed as a dot.
+
+    Scores below ``floor`` (a policy far worse than random actions, e.g. a diverging KS controller) are
+    drawn at the floor with a ``<`` marker, and the bar is labelled with its value, so that one broken seed
+    does not squash the interesting range between random (0) and MPC (1).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     table = sorted(_aggregate(rows), key=lambda a: -a["normalized"])
-    fig, ax = plt.subplots(figsize=(7.0, 0.45 * len(table) + 1.4))
+    fig, ax = plt.subplots(figsize=(7.5, 0.42 * len(table) + 1.5))
     positions = list(range(len(table)))
     colours = ["tab:gray" if not a["trained"] else "tab:blue" for a in table]
-    ax.barh(positions, [a["normalized"] for a in table], color=colours, alpha=0.8)
-    for y, a in zip(positions, table, strict=True):
-        if a["trained"] and len(a["normalized_values"]) > 1:
-            ax.scatter(a["normalized_values"], [y] * len(a["normalized_values"]), color="black", s=12, zorder=3)
+    means = [a["normalized"] for a in table]
+    ax.barh(positions, [max(m, floor) for m in means], color=colours, alpha=0.8)
+    for y, a, m in zip(positions, table, means, strict=True):
+        values = a["normalized_values"] if a["trained"] else []
+        inside = [v for v in values if v >= floor]
+        outside = [v for v in values if v < floor]
+        if inside:
+            ax.scatter(inside, [y] * len(inside), color="black", s=12, zorder=3)
+        if outside:
+            ax.scatter([floor] * len(outside), [y] * len(outside), color="black", marker="<", s=22, zorder=3)
+        ax.text(1.27, y, f"{m:.2f}", va="center", ha="right", fontsize=8)
     ax.axvline(0.0, color="black", linewidth=0.8)
     ax.axvline(1.0, color="tab:red", linewidth=0.8, linestyle="--")
+    ax.set_xlim(floor - 0.05, 1.3)
     ax.set_yticks(positions, [a["agent"] for a in table])
     ax.invert_yaxis()
-    ax.set_xlabel("normalized return: 0 = random actions, 1 = MPC")
-    ax.set_title(f"{meta['env']}: share of MPC's improvement, {meta['episodes']} instances")
+    ax.set_xlabel(f"normalized return: 0 = random actions, 1 = MPC (values below {floor:g} drawn at {floor:g})")
+    ax.set_title(f"{meta['env']}: share of MPC's improvement over random, {meta['episodes']} instances")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def read_gap_csv(path: Path) -> list[dict[str, Any]]:
+    """The rows of an ``oc_gap.csv``, with numbers as numbers (to redraw its chart or table)."""
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    numeric = ("return_mean", "return_std", "normalized", "seconds_per_step")
+    for row in rows:
+        row.update({k: float(row[k]) for k in numeric})
+        row["episodes"] = int(row["episodes"])
+        row["seed"] = int(row["seed"]) if row["seed"] != "" else ""
+    return rows
 
 
 def _episode_rows(results: Sequence[MethodResult], env: ParametricEnv, env_name: str) -> list[dict[str, Any]]:
