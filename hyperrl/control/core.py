@@ -182,6 +182,7 @@ def open_loop(
     *,
     soft_termination: float | None = None,
     return_seconds: bool = False,
+    progress: bool = False,
 ) -> TensorDictBase:
     """Optimise each instance's whole episode of actions by Adam through the model, then roll it out.
 
@@ -191,7 +192,7 @@ def open_loop(
     iterate is rolled out through the real env's ``step``; the rollout has ``env.rollout``'s keys and shape
     ``(*batch, T)``. ``soft_termination`` is the gyre goal surrogate's temperature for the gradient (``None``:
     the exact, piecewise-constant termination). With ``return_seconds`` the result is
-    ``(rollout, planning CPU seconds)``.
+    ``(rollout, planning CPU seconds)``; ``progress`` shows a progress bar over the iterations.
 
     Example:
         >>> from hyperrl.envs import GyreEnv
@@ -218,6 +219,7 @@ def open_loop(
         steps=iterations,
         lr=lr,
         soft_termination=soft_termination,
+        progress=progress,
     )
     seconds = time.process_time() - start
     rollout = replay(env, td, plans[:, 0])

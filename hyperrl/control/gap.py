@@ -208,7 +208,7 @@ def compare(
 
     if open_loop_iterations is not None:
         start = time.perf_counter()
-        rollout, seconds = open_loop(env, fresh(), iterations=open_loop_iterations, return_seconds=True)
+        rollout, seconds = open_loop(env, fresh(), iterations=open_loop_iterations, return_seconds=True, progress=True)
         # An open loop plans once, before the episode: its compute is spread over the episode's steps.
         results.append(_result("open_loop", None, rollout, seconds, time.perf_counter() - start))
 
@@ -271,6 +271,10 @@ def _aggregate(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
+def _ratio(value: float) -> str:
+    return f"{value:,.0f}x" if value >= 10 else f"{value:.2g}x"
+
+
 def format_markdown(rows: Sequence[dict[str, Any]], meta: dict[str, Any]) -> str:
     """The comparison as a markdown table, best normalised score first."""
     table = sorted(_aggregate(rows), key=lambda a: -a["normalized"])
@@ -285,7 +289,7 @@ def format_markdown(rows: Sequence[dict[str, Any]], meta: dict[str, Any]) -> str
     for a in table:
         seeds = ",".join(str(s) for s in a["seeds"]) if a["trained"] else "-"
         normalized = f"{a['normalized']:.3f}" + (f" ± {a['normalized_spread']:.3f}" if a["trained"] else "")
-        ratio = f"{mpc_seconds / a['seconds_per_step']:,.0f}x" if a["seconds_per_step"] > 0 else "-"
+        ratio = _ratio(mpc_seconds / a["seconds_per_step"]) if a["seconds_per_step"] > 0 else "-"
         seconds = f"{a['seconds_per_step']:.2e}" if a["seconds_per_step"] > 0 else "0"
         lines.append(
             f"| {a['agent']} | {seeds} | {a['return_mean']:.1f} ± {a['return_spread']:.1f} | {normalized} | "

@@ -12,6 +12,7 @@ import logging
 from dataclasses import dataclass
 
 import torch
+from tqdm.auto import tqdm
 
 from hyperrl.control.models import PlanningModel, horizon_return
 
@@ -100,6 +101,7 @@ def gradient_plan(
     soft_termination: float | None = None,
     gradient_window: int | None = None,
     decay: bool = True,
+    progress: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """``steps`` Adam steps on the tanh parameters of ``plans`` ``(B, n, H, d)``; the best plans seen.
 
@@ -107,7 +109,7 @@ def gradient_plan(
     refined independently. Returns ``(best plans (B, n, H, d), their exact returns (B, n))``: the best
     iterate of each plan by the exact return, so a step that overshoots is never kept. Non-finite
     gradients (a KS trajectory that blows up) are zeroed so one bad plan cannot poison Adam's moments.
-    ``decay`` anneals the learning rate to 5% by a cosine schedule.
+    ``decay`` anneals the learning rate to 5% by a cosine schedule; ``progress`` shows a progress bar.
 
     Example:
         >>> import torch
@@ -134,7 +136,7 @@ def gradient_plan(
         best_returns.copy_(torch.where(better, returns, best_returns))
         best_plans.copy_(torch.where(better[..., None, None], candidate, best_plans))
 
-    for _ in range(steps):
+    for _ in tqdm(range(steps), desc="open loop", disable=not progress, leave=False):
         actions = torch.tanh(u)
         with torch.enable_grad():
             returns = horizon_return(
