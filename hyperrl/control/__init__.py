@@ -1,7 +1,7 @@
 """Model-based optimal control through the differentiable dynamics: the yardstick for the trained agents.
 
 ``open_loop`` optimises each instance's whole episode of actions; ``mpc`` re-plans a receding horizon
-from the env's true state (cross-entropy sampling plus gradient refinement on the gyre, gradients on KS).
+from the env's true state (cross-entropy sampling on the gyre, with an optional gradient polish; Adam on KS).
 Both return the rollout of their actions through the real env. ``python -m hyperrl.control RUN... --episodes
 N --out DIR`` compares every trained policy found with MPC, open loop, zero and random control on the same
 instances (``oc_gap.csv``). Nothing else in the package imports this layer.

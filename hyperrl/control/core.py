@@ -245,7 +245,7 @@ def mpc(
     ``horizon`` actions from the env's true current state (MPC is an oracle with model access: the full
     KS state, the gyre's position, time and mu), warm-started from the previous plan shifted by the
     actions taken; the first ``replan_every`` actions are applied through ``env.step``. ``None`` arguments
-    take the system's :data:`DEFAULT_MPC` (gyre: cross-entropy sampling plus gradient refinement; KS:
+    take the system's :data:`DEFAULT_MPC` (gyre: cross-entropy sampling, gradient polish off; KS:
     gradient only); ``settings`` replaces those defaults, ``overrides`` are further
     :class:`~hyperrl.control.planners.PlannerSettings` fields. ``seed`` seeds the sampling. Returns the
     rollout (``env.rollout``'s keys, shape ``(*batch, T)``), or ``(rollout, planning CPU seconds)`` with

@@ -258,8 +258,8 @@ def plan(
 ) -> torch.Tensor:
     """One re-planning: the best next ``horizon`` actions ``(B, H, d)`` from ``state`` at step ``k0``.
 
-    Sampling first (when ``settings.candidates``), then gradient refinement of the best plans; the plan
-    returned is the best of everything evaluated, by the exact return of the model.
+    Sampling first (when ``settings.candidates``), then, with ``gradient_steps > 0``, gradient refinement
+    of the best plans; the plan returned is the best of everything evaluated, by the exact return of the model.
     """
     if not settings.candidates:
         plans, _ = gradient_plan(
