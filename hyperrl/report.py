@@ -12,6 +12,10 @@ For each task (env) and protocol, one row per agent:
   evaluation returns;
 - ``paper_train_mean``, ``paper_eval_mean``: the paper's Tables 1–4 (5 seeds, 2000 training episodes).
 
+Then the questions the paper's single reference cannot answer, as agent-against-agent comparisons
+(:data:`COMPARISONS`, written as ``comparisons.csv``): does the hypernetwork help SAC (``hyperl_sac`` against
+``sac``), and does SAC help the hypernetwork and the MLP (``hyperl_sac`` against ``hyperl``, ``sac`` against ``td3``).
+
 Runs without ``summary.json`` (unfinished) are left out unless asked for, and counted in the report.
 
     python -m hyperrl.report docs/results/cpu-quick/runs --out docs/results/cpu-quick/report
@@ -54,6 +58,8 @@ __all__ = [
     "iqm_with_interval",
     "probability_of_improvement",
     "results_table",
+    "COMPARISONS",
+    "comparison_table",
     "format_markdown",
     "write_csv",
     "plot_curves",
@@ -112,6 +118,26 @@ PAPER_RESULTS: dict[str, dict[str, tuple[float, float, float, float]]] = {
         "td3_nomu": (-457.47, 266.10, -441.75, 84.12),
     },
 }
+
+# (x, y, question): P(x > y) on the final evaluation returns, on every task and protocol where both have runs.
+COMPARISONS = [
+    ("hyperl_sac", "sac", "does the hypernetwork help SAC?"),
+    ("hyperl_sac", "hyperl", "SAC or TD3 for the hypernetwork?"),
+    ("sac", "td3", "SAC or TD3 for the MLP?"),
+]
+COMPARISON_COLUMNS = [
+    "env",
+    "protocol",
+    "x",
+    "y",
+    "seeds_x",
+    "seeds_y",
+    "final_iqm_x",
+    "final_iqm_y",
+    "p_improvement",
+    "p_improvement_low",
+    "p_improvement_high",
+]
 
 # Agents tuned differently from the paper's comparison; the table says so next to their rows.
 AGENT_NOTES = {
@@ -361,6 +387,13 @@ def iqm_with_interval(
     return float(point["scores"][0]), float(interval["scores"][0, 0]), float(interval["scores"][1, 0])
 
 
+def _iqm(scores: np.ndarray) -> float:
+    from rliable import metrics
+
+    scores = scores[~np.isnan(scores)]
+    return float(metrics.aggregate_iqm(scores[:, None])) if scores.size else math.nan
+
+
 def probability_of_improvement(
     scores_x: np.ndarray, scores_y: np.ndarray, reps: int = DEFAULT_REPS, seed: int = DEFAULT_SEED, key: str = ""
 ) -> tuple[float, float, float]:
@@ -454,6 +487,74 @@ def results_table(
             }
         )
     return table
+
+
+def comparison_table(
+    runs: Sequence[Run],
+    comparisons: Sequence[tuple[str, str, str]] = COMPARISONS,
+    reps: int = DEFAULT_REPS,
+    seed: int = DEFAULT_SEED,
+) -> list[dict[str, object]]:
+    """One row per ``(env, protocol)`` and comparison ``(x, y, _)`` where both agents have runs: P(x > y) (rliable).
+
+    The bootstrap is seeded by ``seed`` and the row, as in :func:`results_table`.
+
+    Example:
+        >>> comparison_table([])
+        []
+    """
+    groups = group_runs(runs)
+    finals = {key: np.array([r.final_eval_return for r in group]) for key, group in groups.items()}
+    table = []
+    for env, protocol in dict.fromkeys((env, protocol) for env, protocol, _ in groups):
+        for x, y, _ in comparisons:
+            if (env, protocol, x) not in finals or (env, protocol, y) not in finals:
+                continue
+            scores_x, scores_y = finals[(env, protocol, x)], finals[(env, protocol, y)]
+            key = f"{env}/{protocol}/{x}>{y}"
+            p, low, high = probability_of_improvement(scores_x, scores_y, reps=reps, seed=seed, key=key)
+            table.append(
+                {
+                    "env": env,
+                    "protocol": protocol,
+                    "x": x,
+                    "y": y,
+                    "seeds_x": len(scores_x),
+                    "seeds_y": len(scores_y),
+                    "final_iqm_x": _iqm(scores_x),
+                    "final_iqm_y": _iqm(scores_y),
+                    "p_improvement": p,
+                    "p_improvement_low": low,
+                    "p_improvement_high": high,
+                }
+            )
+    return table
+
+
+def format_comparisons(
+    table: Sequence[dict[str, object]], comparisons: Sequence[tuple[str, str, str]] = COMPARISONS
+) -> str:
+    """The comparisons as one markdown table, empty when there are none."""
+    if not table:
+        return ""
+    questions = {(x, y): question for x, y, question in comparisons}
+    out = [
+        "# Comparisons",
+        "",
+        "P(x > y): probability of improvement of x over y on the final evaluation returns (rliable), with its 95% "
+        "stratified-bootstrap interval; final IQM as above.",
+        "",
+        "| task | protocol | question | x (seeds) | y (seeds) | final IQM x | final IQM y | P(x > y) [95% CI] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in table:
+        out.append(
+            f"| {r['env']} | {r['protocol']} | {questions.get((r['x'], r['y']), '')} "
+            f"| {r['x']} ({r['seeds_x']}) | {r['y']} ({r['seeds_y']}) "
+            f"| {_fmt(r['final_iqm_x'])} | {_fmt(r['final_iqm_y'])} "
+            f"| {_interval(r['p_improvement'], r['p_improvement_low'], r['p_improvement_high'])} |"
+        )
+    return "\n".join(out)
 
 
 def _budget(group: Sequence[Run]) -> int:
@@ -552,11 +653,13 @@ def format_markdown(
     return "\n".join(out)
 
 
-def write_csv(table: Sequence[dict[str, object]], path: str | Path) -> Path:
-    """The table as CSV: :data:`COLUMNS`, then the extra columns; empty cells where a value is missing."""
+def write_csv(
+    table: Sequence[dict[str, object]], path: str | Path, columns: Sequence[str] = COLUMNS + EXTRA_COLUMNS
+) -> Path:
+    """The table as CSV (:data:`COLUMNS`, then the extra columns, by default); empty cells where a value is missing."""
     path = Path(path)
     with open(path, "w", newline="") as fh:
-        writer = csv.DictWriter(fh, COLUMNS + EXTRA_COLUMNS)
+        writer = csv.DictWriter(fh, columns)
         writer.writeheader()
         for row in table:
             writer.writerow(
@@ -736,7 +839,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"{len(all_runs)} unfinished; --include-unfinished reports them"
         )
     table = results_table(runs, reps=args.reps, seed=args.seed)
+    comparisons = comparison_table(runs, reps=args.reps, seed=args.seed)
     markdown = format_markdown(table, notes, reps=args.reps, seed=args.seed)
+    if comparisons:
+        markdown += "\n\n" + format_comparisons(comparisons)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     # Everything goes to a scratch folder first, so an interrupted report never leaves half of its files.
@@ -744,6 +850,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         (scratch / "results.md").write_text(markdown + "\n")
         write_csv(table, scratch / "results.csv")
+        if comparisons:
+            write_csv(comparisons, scratch / "comparisons.csv", COMPARISON_COLUMNS)
         plot_curves(runs, scratch, smooth=args.smooth)
         out.mkdir(exist_ok=True)
         written = []

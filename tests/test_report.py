@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from hyperrl.report import (
+    comparison_table,
     format_markdown,
     iqm_with_interval,
     load_runs,
@@ -233,3 +234,31 @@ def test_cli_fails_in_one_line_without_runs(tmp_path, capsys, finished):
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ")
     assert not (tmp_path / "out").exists()
+
+
+def test_comparisons_equal_a_direct_count_and_reach_the_cli(tmp_path):
+    rng = np.random.default_rng(5)
+    finals = {}
+    for agent, seeds, level in [("hyperl_sac", 5, -90.0), ("sac", 5, -120.0), ("hyperl", 5, -100.0)]:
+        for seed in range(seeds):
+            evals = level + 40 * rng.standard_normal(len(EVAL_AT))
+            write_run(tmp_path / "runs" / agent / f"seed{seed}", "ks_param", agent, "quick", seed,
+                      [-1.0] * EPISODES, evals.tolist())  # fmt: skip
+            finals.setdefault(agent, []).append(evals[-1])
+    table = comparison_table(load_runs([tmp_path / "runs"]), reps=REPS)
+    # sac against td3 has no td3 runs, so it is left out
+    assert [(r["x"], r["y"]) for r in table] == [("hyperl_sac", "sac"), ("hyperl_sac", "hyperl")]
+    for row in table:
+        assert row["p_improvement"] == pytest.approx(hand_improvement(finals[row["x"]], finals[row["y"]]))
+        assert 0 <= row["p_improvement_low"] <= row["p_improvement"] <= row["p_improvement_high"] <= 1
+        assert row["final_iqm_x"] == pytest.approx(hand_iqm(np.array(finals[row["x"]])))
+        assert (row["seeds_x"], row["seeds_y"]) == (5, 5)
+    out = tmp_path / "out"
+    assert main([str(tmp_path / "runs"), "--out", str(out), "--reps", str(REPS)]) == 0
+    with open(out / "comparisons.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [(r["x"], r["y"]) for r in rows] == [("hyperl_sac", "sac"), ("hyperl_sac", "hyperl")]
+    assert (
+        "| ks_param | quick | does the hypernetwork help SAC? | hyperl_sac (5) | sac (5) |"
+        in (out / "results.md").read_text()
+    )
