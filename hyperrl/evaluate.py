@@ -4,8 +4,9 @@
 
 RUN is a run folder (``actor.pt`` or ``checkpoint.pt`` beside ``config.yaml``) or a folder of runs, all of one
 env. Writes ``DIR/generalization.csv`` (one row per run and grid cell), one heatmap per run (``maps/``), the
-mean map over seeds of each agent, the difference maps ``hyperl - <agent>``, and the paper's rollout figures
-(KS controlled solutions, or gyre trajectories over the FTLE field with their cost curves).
+mean map over seeds of each agent, the difference maps ``hyperl - <agent>`` (and ``hyperl_sac - sac``), and
+the paper's rollout figures (KS controlled solutions, or gyre trajectories over the FTLE field with their cost
+curves).
 """
 
 from __future__ import annotations
@@ -42,10 +43,12 @@ from hyperrl.plots import (  # noqa: E402
 )
 from hyperrl.policy import POLICY_FILE, load_policy  # noqa: E402
 
-__all__ = ["EvaluatedRun", "find_runs", "main"]
+__all__ = ["EvaluatedRun", "difference_maps", "find_runs", "main"]
 
 log = logging.getLogger(__name__)
 REFERENCE_AGENT = "hyperl"
+# Difference maps beyond "hyperl - <agent>": each hypernetwork agent against its MLP counterpart.
+COUNTERPARTS = {"hyperl_sac": "sac"}
 COLUMNS_AFTER_AXES = ["return_mean", "return_std", "episodes", "in_training_range"]
 
 
@@ -194,14 +197,12 @@ def _figures(runs: list[EvaluatedRun], axes, values, out: Path, rollouts: bool, 
         ),
         out / f"mean_maps_{env_name}.png",
     )
-    if REFERENCE_AGENT in means and len(means) > 1:
-        diffs = {
-            f"{REFERENCE_AGENT} - {a}": means[REFERENCE_AGENT] - m for a, m in means.items() if a != REFERENCE_AGENT
-        }
+    diffs = difference_maps(means)
+    if diffs:
         _save(
             map_grid_figure(
                 diffs, axis_1, axis_2, dict.fromkeys(diffs, box), label="return difference", diverging=True,
-                suptitle=f"{env_name}: {REFERENCE_AGENT} minus each agent (blue: {REFERENCE_AGENT} better)",
+                suptitle=f"{env_name}: differences of the mean maps (blue: the first agent better)",
             ),
             out / f"difference_maps_{env_name}.png",
         )  # fmt: skip
@@ -221,6 +222,23 @@ def _figures(runs: list[EvaluatedRun], axes, values, out: Path, rollouts: bool, 
             gyre_trajectories_figure(data, float(env_cfg.get("eps", 0.25))), out / f"gyre_trajectories_{env_name}.png"
         )
         _save(cost_curves_figure(data, f"{env_name}: the four (A, omega) pairs"), out / f"costs_{env_name}.png")
+
+
+def difference_maps(means: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """``hyperl - <agent>`` for every other agent, then each hypernetwork agent minus its MLP counterpart.
+
+    Example:
+        >>> means = {"hyperl": np.zeros(2), "td3": np.ones(2), "hyperl_sac": np.ones(2), "sac": np.zeros(2)}
+        >>> sorted(difference_maps(means))
+        ['hyperl - hyperl_sac', 'hyperl - sac', 'hyperl - td3', 'hyperl_sac - sac']
+    """
+    diffs = {}
+    if REFERENCE_AGENT in means:
+        diffs = {
+            f"{REFERENCE_AGENT} - {a}": means[REFERENCE_AGENT] - m for a, m in means.items() if a != REFERENCE_AGENT
+        }
+    diffs |= {f"{a} - {b}": means[a] - means[b] for a, b in COUNTERPARTS.items() if a in means and b in means}
+    return diffs
 
 
 def main(argv: list[str] | None = None) -> int:
