@@ -387,13 +387,6 @@ def iqm_with_interval(
     return float(point["scores"][0]), float(interval["scores"][0, 0]), float(interval["scores"][1, 0])
 
 
-def _iqm(scores: np.ndarray) -> float:
-    from rliable import metrics
-
-    scores = scores[~np.isnan(scores)]
-    return float(metrics.aggregate_iqm(scores[:, None])) if scores.size else math.nan
-
-
 def probability_of_improvement(
     scores_x: np.ndarray, scores_y: np.ndarray, reps: int = DEFAULT_REPS, seed: int = DEFAULT_SEED, key: str = ""
 ) -> tuple[float, float, float]:
@@ -491,20 +484,23 @@ def results_table(
 
 def comparison_table(
     runs: Sequence[Run],
+    results: Sequence[dict[str, object]],
     comparisons: Sequence[tuple[str, str, str]] = COMPARISONS,
     reps: int = DEFAULT_REPS,
     seed: int = DEFAULT_SEED,
 ) -> list[dict[str, object]]:
     """One row per ``(env, protocol)`` and comparison ``(x, y, _)`` where both agents have runs: P(x > y) (rliable).
 
-    The bootstrap is seeded by ``seed`` and the row, as in :func:`results_table`.
+    ``results`` is :func:`results_table` of the same runs, whose final IQMs the rows repeat. The bootstrap is
+    seeded by ``seed`` and the row, as in :func:`results_table`.
 
     Example:
-        >>> comparison_table([])
+        >>> comparison_table([], [])
         []
     """
     groups = group_runs(runs)
     finals = {key: np.array([r.final_eval_return for r in group]) for key, group in groups.items()}
+    iqms = {(r["env"], r["protocol"], r["agent"]): r["final_iqm"] for r in results}
     table = []
     for env, protocol in dict.fromkeys((env, protocol) for env, protocol, _ in groups):
         for x, y, _ in comparisons:
@@ -521,8 +517,8 @@ def comparison_table(
                     "y": y,
                     "seeds_x": len(scores_x),
                     "seeds_y": len(scores_y),
-                    "final_iqm_x": _iqm(scores_x),
-                    "final_iqm_y": _iqm(scores_y),
+                    "final_iqm_x": iqms[(env, protocol, x)],
+                    "final_iqm_y": iqms[(env, protocol, y)],
                     "p_improvement": p,
                     "p_improvement_low": low,
                     "p_improvement_high": high,
@@ -839,7 +835,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"{len(all_runs)} unfinished; --include-unfinished reports them"
         )
     table = results_table(runs, reps=args.reps, seed=args.seed)
-    comparisons = comparison_table(runs, reps=args.reps, seed=args.seed)
+    comparisons = comparison_table(runs, table, reps=args.reps, seed=args.seed)
     markdown = format_markdown(table, notes, reps=args.reps, seed=args.seed)
     if comparisons:
         markdown += "\n\n" + format_comparisons(comparisons)

@@ -245,7 +245,8 @@ def test_comparisons_equal_a_direct_count_and_reach_the_cli(tmp_path):
             write_run(tmp_path / "runs" / agent / f"seed{seed}", "ks_param", agent, "quick", seed,
                       [-1.0] * EPISODES, evals.tolist())  # fmt: skip
             finals.setdefault(agent, []).append(evals[-1])
-    table = comparison_table(load_runs([tmp_path / "runs"]), reps=REPS)
+    runs = load_runs([tmp_path / "runs"])
+    table = comparison_table(runs, results_table(runs, reps=REPS), reps=REPS)
     # sac against td3 has no td3 runs, so it is left out
     assert [(r["x"], r["y"]) for r in table] == [("hyperl_sac", "sac"), ("hyperl_sac", "hyperl")]
     for row in table:
