@@ -21,9 +21,9 @@ It also reports
 - settings, each timed in alternating windows against the alternatives: ``deactivate_vmap`` True
   vs False (``hyperl``, ``td3``), ``torch.bmm`` vs ``torch.einsum`` in the hypernetwork main net
   (monkeypatched here, ``hyperrl`` is not edited), Adam's for-loop / ``foreach`` / ``fused``
-  implementations, prototypes of changes to ``hyperrl`` (a leaner ``value_loss`` and a single
-  ``torch._foreach_lerp_`` target update, patched into a built agent here), and with ``--compile`` the
-  networks under ``torch.compile``;
+  implementations, TorchRL's own ``TD3Loss`` methods and ``SoftUpdate`` against the project's bound
+  networks and single ``torch._foreach_lerp_`` target update, and with ``--compile`` the networks under
+  ``torch.compile``;
 - with ``--profile`` (or automatically when a ``hyperl`` ratio is below 0.9, except with ``--quick``) a
   per-phase breakdown of both updates and the top operators of ``torch.profiler``.
 
@@ -33,7 +33,7 @@ implementations, to see how much of the gap they close.
 Before timing it checks that, with identical weights, batch and the target policy noise off, the plain
 implementation's critic and actor losses equal ``agent.loss.value_loss`` / ``agent.loss.actor_loss``,
 before and after two update cycles (so Adam and the target update agree too), and that the einsum
-variant and the prototypes compute the same losses. At start-up the check runs at a small embedding
+variant and TorchRL's own loss path compute the same losses. At start-up the check runs at a small embedding
 (64 64 64; it tests the machinery, not the widths); ``--check`` runs only the check, at ``--embedding``.
 
     python benchmarks/updates.py                      # paper widths (embedding 256 512 1024), ~5 min
@@ -66,13 +66,13 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 from torch.utils.flop_counter import FlopCounterMode
-from torchrl.objectives.utils import distance_loss
+from torchrl.objectives import SoftUpdate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from plain_td3 import PlainTD3, batch_tensors  # noqa: E402
 
-from hyperrl.agents import AGENTS, Agent, Optimizers, SingleCriticActorTD3Loss, build_agent  # noqa: E402
+from hyperrl.agents import AGENTS, Agent, Optimizers, build_agent  # noqa: E402
 from hyperrl.envs import GyreEnv, KSEnv  # noqa: E402
 from hyperrl.envs.base import ParametricEnv  # noqa: E402
 from hyperrl.nets.hyper import PAPER_EMBEDDING, HyperMainNet  # noqa: E402
@@ -84,7 +84,7 @@ BATCH = 256
 RATIO_AGENT = "hyperl"
 TARGET_RATIO = 0.9
 CHECK_EMBEDDING = [64, 64, 64]
-SETTING_GROUPS = ("vmap", "einsum", "adam", "prototypes", "compile")
+SETTING_GROUPS = ("vmap", "einsum", "adam", "torchrl_path", "compile")
 
 
 # ---------------------------------------------------------------------------- set-up
@@ -214,68 +214,16 @@ def einsum_main_net() -> Iterator[None]:
         HyperMainNet.forward = original  # type: ignore[method-assign]
 
 
-# ---------------------------------------------------------------------------- prototypes of hyperrl changes
-class LeanValueLossTD3(SingleCriticActorTD3Loss):
-    """Prototype: ``TD3Loss.value_loss`` without the generic plumbing (same loss value and gradients).
+# ---------------------------------------------------------------------------- TorchRL's own path
+def torchrl_path(agent: Agent) -> Agent:
+    """Send a built agent through ``TD3Loss``'s own ``value_loss``/``actor_loss`` and TorchRL's ``SoftUpdate``.
 
-    No ``clone`` / ``step_mdp`` / ``expand`` of the batch, no stacking of the two critics' outputs, no
-    value-estimator indirection or ``td_error`` metadata: the target actor on ``batch["next"]``, then each
-    critic (target and online) on its own slice of the stacked parameters, ``r + gamma (1 - terminated) min``.
+    What the project ran before its loss bound the networks to their parameters and its target update
+    became one ``_foreach_lerp_`` (same losses bit for bit, ``tests/test_td3_reproducible.py``): timed
+    against the project's update, it shows what those two changes are worth.
     """
-
-    def value_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
-        keys = self.tensor_keys
-        action = tensordict.get(keys.action)
-        noise = (torch.randn_like(action) * self.policy_noise).clamp(-self.noise_clip, self.noise_clip)
-        q_in = self.qvalue_network.in_keys
-        nxt = tensordict.get("next")
-        with torch.no_grad():
-            next_td = nxt.select(*self.actor_network.in_keys, strict=False)
-            with self.target_actor_network_params.to_module(self.actor_network, preserve_module_state=False):
-                next_td = self.actor_network(next_td)
-            next_action = (next_td.get(keys.action) + noise).clamp(self.min_action, self.max_action)
-            next_td = next_td.set(keys.action, next_action).select(*q_in, strict=False)
-            next_q = []
-            for params in self.target_qvalue_network_params.unbind(0):
-                with params.to_module(self.qvalue_network, preserve_module_state=False):
-                    next_q.append(self.qvalue_network(next_td.copy()).get(keys.state_action_value))
-            not_terminated = (~nxt.get(keys.terminated)).to(next_action.dtype)
-            target = nxt.get(keys.reward) + self.value_estimator.gamma * not_terminated * torch.minimum(*next_q)
-        current = tensordict.select(*q_in, strict=False)
-        loss = torch.zeros((), device=action.device)
-        for params in self.qvalue_network_params.unbind(0):
-            with params.to_module(self.qvalue_network, preserve_module_state=False):
-                q = self.qvalue_network(current.copy()).get(keys.state_action_value)
-            loss = loss + distance_loss(q, target, self.loss_function).mean()
-        return loss, {}
-
-
-def foreach_target_update(agent: Agent) -> Callable[[], None]:
-    """Prototype of ``SoftUpdate.step``: one ``torch._foreach_lerp_`` over all (target, online) tensor pairs."""
-    loss = agent.loss
-    tau = float(agent.config.tau)
-    pairs = []
-    for online, target in (
-        (loss.actor_network_params, loss.target_actor_network_params),
-        (loss.qvalue_network_params, loss.target_qvalue_network_params),
-    ):
-        online_flat, target_flat = online.flatten_keys("."), target.flatten_keys(".")
-        pairs += [(target_flat[k].data, online_flat[k].data) for k in online_flat.keys()]
-    targets, sources = [t for t, _ in pairs], [s for _, s in pairs]
-
-    def step() -> None:
-        with torch.no_grad():
-            torch._foreach_lerp_(targets, sources, tau)
-
-    return step
-
-
-def apply_prototypes(agent: Agent, lean_loss: bool = True, foreach_target: bool = True) -> Agent:
-    """Patch a built agent in place with the prototypes above (this benchmark only; hyperrl is not edited)."""
-    if lean_loss:
-        agent.loss.__class__ = LeanValueLossTD3
-    if foreach_target:
-        agent.target_updater.step = foreach_target_update(agent)  # type: ignore[method-assign]
+    agent.loss._bound_networks = lambda: None  # type: ignore[method-assign]
+    agent.target_updater = SoftUpdate(agent.loss, tau=float(agent.config.tau))
     return agent
 
 
@@ -397,18 +345,19 @@ def check_equivalence(
         err = max(abs(float(x) - float(y)) / max(abs(float(x)), 1e-3) for x, y in zip(bmm, ein, strict=True))
         worst = max(worst, err)
         rows.append(f"einsum vs bmm rel err {err:.1e}")
-    proto = apply_prototypes(new_agent(name, env, args, device, policy_noise=0.0))
-    ref = PlainTD3.from_agent(proto, env_dims(env))
-    proto_opts = proto.optimizers()
+    project, reference = (new_agent(name, env, args, device, policy_noise=0.0) for _ in range(2))
+    torchrl_path(reference)
+    project_cycle = hyperrl_cycle(project, project.optimizers(), batch)
+    reference_cycle = hyperrl_cycle(reference, reference.optimizers(), batch)
     for stage in range(2):
         if stage:
-            hyperrl_cycle(proto, proto_opts, batch)()
-            plain_cycle(ref, b, delay)()
+            project_cycle()
+            reference_cycle()
         with torch.no_grad():
-            x, y = float(proto.loss.value_loss(batch)[0]), float(ref.critic_loss(b))
+            x, y = float(project.loss.value_loss(batch)[0]), float(reference.loss.value_loss(batch)[0])
         err = abs(x - y) / max(abs(y), 1e-3)
         worst = max(worst, err)
-    rows.append(f"prototypes vs plain rel err {err:.1e}")
+    rows.append(f"TorchRL path vs project rel err {err:.1e}")
     ok = worst <= args.check_rtol
     return ok, f"max rel err {worst:.1e} ({'; '.join(rows[:2])}; ...; {'; '.join(rows[-2:])})"
 
@@ -579,17 +528,14 @@ def settings(
             cands.append(Candidate(label, hyperrl_cycle(agent, opts, batch), int(agent.config.policy_delay)))
         return cands
 
-    def prototype_group() -> list[Candidate]:
-        cands = [candidate("project default")]
-        for label, lean, fused in (
-            ("foreach target update", False, False),
-            ("foreach target + lean value_loss", True, False),
-            ("foreach target + lean + Adam(fused)", True, True),
-        ):
-            agent = apply_prototypes(new_agent(name, env, args, device), lean_loss=lean)
-            opts = adam_optimizers(agent, fused=True) if fused else agent.optimizers()
-            cands.append(Candidate(label, hyperrl_cycle(agent, opts, batch), int(agent.config.policy_delay)))
-        return cands
+    def torchrl_path_group() -> list[Candidate]:
+        reference = torchrl_path(new_agent(name, env, args, device))
+        delay = int(reference.config.policy_delay)
+        cycle = hyperrl_cycle(reference, reference.optimizers(), batch)
+        return [
+            candidate("project (bound networks, foreach target update)"),
+            Candidate("TorchRL's TD3Loss methods + SoftUpdate", cycle, delay),
+        ]
 
     # Factories, so that only one group's agents (hundreds of MB each at the paper's widths) live at a time.
     groups: list[tuple[str, Callable[[], list[Candidate]]]] = []
@@ -600,8 +546,8 @@ def settings(
             groups.append((f"bmm vs einsum, deactivate_vmap={dv}, {where}", lambda dv=dv: einsum_group(dv)))
     if "adam" in args.groups:
         groups.append((f"Adam implementation, {where}", adam_group))
-    if "prototypes" in args.groups:
-        groups.append((f"prototypes (benchmarks/updates.py patches), {where}", prototype_group))
+    if "torchrl_path" in args.groups:
+        groups.append((f"TorchRL's own loss path, {where}", torchrl_path_group))
     if args.compile or "compile" in args.groups:
         groups.append(
             (f"torch.compile of the networks, {where}", lambda: compile_candidates(name, env, batch, args, device))

@@ -13,6 +13,7 @@ in ``conf/agent/``); :func:`build_agent` does the wiring for all of them.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any
@@ -23,6 +24,7 @@ from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.envs import EnvBase
 from torchrl.modules import AdditiveGaussianModule
 from torchrl.objectives import SACLoss, SoftUpdate, TD3Loss, ValueEstimators
+from torchrl.objectives.utils import distance_loss
 
 from hyperrl.nets import (
     DeterministicPolicy,
@@ -45,6 +47,7 @@ __all__ = [
     "build_actor",
     "env_dims",
     "SingleCriticActorTD3Loss",
+    "ForeachSoftUpdate",
 ]
 
 ALGORITHMS = ("td3", "sac")
@@ -127,24 +130,155 @@ AGENTS: dict[str, AgentConfig] = {
 }
 
 
-class SingleCriticActorTD3Loss(TD3Loss):
-    """``TD3Loss`` whose actor loss evaluates only the first critic, as in Fujimoto et al. (2018).
+class _BoundNetwork:
+    """A copy of one of a loss's networks whose parameter slots hold given tensors, called on plain tensors.
 
-    TorchRL's actor loss runs both critics and keeps ``Q1``; evaluating ``Q2`` there is pure overhead,
-    which for hypernetwork critics is a sizeable share of the update (``benchmarks/updates.py``).
-    The gradient is identical.
+    TorchRL's losses keep a parameter-free copy of each network and swap a parameter set into it
+    (``to_module``) around every call, with TensorDict plumbing on both sides. For the MLP baselines
+    that costs more than a quarter of an update (``benchmarks/updates.py``). A bound copy is filled
+    once with tensors that the optimisers and the target updater change in place, so it always
+    computes with the current weights. Stacked critic parameters are an exception: a view of a
+    parameter that is later updated in place back-propagates through ``as_strided`` (a copy of the
+    whole stack per tensor), so the trained critics are re-filled with fresh ``unbind`` views at each
+    call (:meth:`fill`), as TorchRL's own loop over critics does.
     """
 
-    def actor_loss(self, tensordict):
+    def __init__(self, network: TensorDictModule, params: TensorDictBase) -> None:
+        self.network = copy.deepcopy(network)
+        self._slots: list[tuple[dict, str]] = []
+        self.sources: list[torch.Tensor] = []
+        for key, value in params.flatten_keys(".").items():
+            *path, attr = key.split(".")
+            owner = self.network
+            for name in path:
+                owner = getattr(owner, name)
+            self._slots.append((owner._parameters if attr in owner._parameters else owner._buffers, attr))
+            self.sources.append(value)
+        self.fill(self.sources)
+
+    def fill(self, tensors: list[torch.Tensor]) -> None:
+        for (table, attr), tensor in zip(self._slots, tensors, strict=True):
+            table[attr] = tensor
+
+    def __call__(self, *inputs: torch.Tensor) -> torch.Tensor:
+        return self.network.module(*inputs)
+
+
+class SingleCriticActorTD3Loss(TD3Loss):
+    """``TD3Loss`` with the same losses, bit for bit, computed without TorchRL's per-call overhead.
+
+    - The actor loss evaluates only the first critic, as in Fujimoto et al. (2018). TorchRL's runs both
+      critics and keeps ``Q1``; evaluating ``Q2`` there is pure overhead (the gradient is identical).
+    - Where the actor and the critic are single-output :class:`~tensordict.nn.TensorDictModule` s and
+      the critics are looped over (``deactivate_vmap=True``), both losses call networks bound to their
+      parameter sets (:class:`_BoundNetwork`) on plain tensors: the same operations in the same order
+      as ``TD3Loss.value_loss`` and ``actor_loss``, the same random draws, equal losses and gradients
+      (``tests/test_agents.py``), 1.3x the updates/s of the MLP baselines (``benchmarks/updates.py``).
+      Other networks take TorchRL's own path.
+    """
+
+    _bound: dict[str, Any] | None = None
+
+    def _apply(self, fn, *args, **kwargs):
+        self._bound = None  # .to(device) and friends make new tensors: bind again on the next call
+        return super()._apply(fn, *args, **kwargs)
+
+    def _bound_networks(self) -> dict[str, Any] | None:
+        networks = (self.actor_network, self.qvalue_network)
+        if not (self.deactivate_vmap and all(type(n) is TensorDictModule and len(n.out_keys) == 1 for n in networks)):
+            return None
+        if self._bound is None:
+            critic, critic_params = self.qvalue_network, self.qvalue_network_params
+            n = self.num_qvalue_nets
+            self._bound = {
+                "actor": _BoundNetwork(self.actor_network, self.actor_network_params),
+                "target_actor": _BoundNetwork(self.actor_network, self.target_actor_network_params),
+                "critics": [_BoundNetwork(critic, critic_params[k]) for k in range(n)],
+                "stacked_critic_params": list(critic_params.flatten_keys(".").values()),
+                "target_critics": [_BoundNetwork(critic, self.target_qvalue_network_params[k]) for k in range(n)],
+                "frozen_critic": _BoundNetwork(critic, self._cached_detach_qvalue_network_params[0]),
+            }
+        return self._bound
+
+    def value_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
+        nets = self._bound_networks()
+        if nets is None:
+            return super().value_loss(tensordict)
+        keys = self.tensor_keys
         weights = self._maybe_get_priority_weight(tensordict)
-        td = tensordict.select(*self.actor_network.in_keys, strict=False)
-        with self.actor_network_params.to_module(self.actor_network, preserve_module_state=False):
-            td = self.actor_network(td)
-        td = td.select(*self.qvalue_network.in_keys, strict=False)
-        with self._cached_detach_qvalue_network_params[0].to_module(self.qvalue_network, preserve_module_state=False):
-            q1 = self.qvalue_network(td).get(self.tensor_keys.state_action_value).squeeze(-1)
+        noise = (torch.randn_like(tensordict.get(keys.action)) * self.policy_noise).clamp(
+            -self.noise_clip, self.noise_clip
+        )
+        next_td = tensordict.get("next")
+        with torch.no_grad():
+            next_inputs = {key: next_td.get(key) for key in self.actor_network.in_keys}
+            next_action = (nets["target_actor"](*next_inputs.values()) + noise).clamp(self.min_action, self.max_action)
+            next_inputs[keys.action] = next_action
+            next_critic_inputs = [next_inputs[key] for key in self.qvalue_network.in_keys]
+            next_q = torch.stack([q(*next_critic_inputs) for q in nets["target_critics"]]).squeeze(-1)
+        next_target_qvalue = next_q.min(0)[0]
+        critic_inputs = [tensordict.get(key) for key in self.qvalue_network.in_keys]
+        views = [stacked.unbind(0) for stacked in nets["stacked_critic_params"]]
+        current = []
+        for k, q in enumerate(nets["critics"]):
+            q.fill([v[k] for v in views])
+            current.append(q(*critic_inputs))
+        current_qvalue = torch.stack(current).squeeze(-1)
+        estimate_td = tensordict.select(("next", keys.reward), ("next", keys.done), ("next", keys.terminated))
+        estimate_td.set(("next", keys.state_action_value), next_target_qvalue.unsqueeze(-1))
+        target_value = self.value_estimator.value_estimate(estimate_td).squeeze(-1)
+        loss_qval = distance_loss(
+            current_qvalue, target_value.expand_as(current_qvalue), loss_function=self.loss_function
+        ).sum(0)
+        metadata = {
+            "td_error": (current_qvalue - target_value).pow(2),
+            "next_state_value": next_target_qvalue.detach(),
+            "pred_value": current_qvalue.detach(),
+            "target_value": target_value.detach(),
+        }
+        return self._reduce_loss(loss_qval, tensordict=tensordict, weights=weights), metadata
+
+    def actor_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
+        weights = self._maybe_get_priority_weight(tensordict)
+        nets = self._bound_networks()
+        if nets is None:
+            td = tensordict.select(*self.actor_network.in_keys, strict=False)
+            with self.actor_network_params.to_module(self.actor_network, preserve_module_state=False):
+                td = self.actor_network(td)
+            td = td.select(*self.qvalue_network.in_keys, strict=False)
+            with self._cached_detach_qvalue_network_params[0].to_module(
+                self.qvalue_network, preserve_module_state=False
+            ):
+                q1 = self.qvalue_network(td).get(self.tensor_keys.state_action_value).squeeze(-1)
+        else:
+            inputs = {key: tensordict.get(key) for key in self.actor_network.in_keys}
+            inputs[self.tensor_keys.action] = nets["actor"](*inputs.values())
+            q1 = nets["frozen_critic"](*[inputs[key] for key in self.qvalue_network.in_keys]).squeeze(-1)
         loss_actor = self._reduce_loss(-q1, tensordict=tensordict, weights=weights)
         return loss_actor, {"state_action_value_actor": q1.detach()}
+
+
+class ForeachSoftUpdate(SoftUpdate):
+    """``SoftUpdate`` whose step is one ``torch._foreach_lerp_`` over every (target, source) pair.
+
+    The same ``lerp_`` per tensor as TorchRL's step, bit for bit, in one kernel launch instead of a
+    TensorDict traversal per parameter set. The pairs are collected at the first step; loading a state
+    dict copies into the same tensors, so they stay valid.
+    """
+
+    _pairs: tuple[list[torch.Tensor], list[torch.Tensor]] | None = None
+
+    def step(self) -> None:
+        if self._pairs is None:
+            if not self.initialized:
+                raise RuntimeError(f"{type(self).__name__} must be initialized (init_()) before calling step()")
+            targets, sources = [], []
+            for key, source in self._sources.items(True, True):
+                key = key if isinstance(key, tuple) else (key,)
+                targets.append(self._targets[("target_" + key[0], *key[1:])].data)
+                sources.append(source.data)
+            self._pairs = (targets, sources)
+        torch._foreach_lerp_(*self._pairs, 1 - self.eps)
 
 
 @dataclass(frozen=True)
@@ -337,5 +471,5 @@ def build_agent(
     critic_weights = loss.qvalue_network_params.detach()
     for i, critic in enumerate(critics):
         critic_weights[i].to_module(critic)
-    target_updater = SoftUpdate(loss, tau=float(config.tau))
+    target_updater = ForeachSoftUpdate(loss, tau=float(config.tau))
     return Agent(name, config, actor, exploration, critics, loss, target_updater)

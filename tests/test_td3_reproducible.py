@@ -17,6 +17,7 @@ import pytest
 import torch
 import torchrl
 from smoke_config import make_cfg
+from torchrl.objectives import SoftUpdate
 
 from hyperrl.agents import build_agent
 from hyperrl.envs import GyreEnv
@@ -90,3 +91,57 @@ def test_td3_smoke_runs_match_the_recorded_reference(tmp_path, name):
     expected = reference["runs"][name]
     assert rows == expected["metrics"], "a TD3 run no longer reproduces: committed study runs would change"
     assert _weights_sha256(tmp_path / "actor.pt") == expected["actor_sha256"]
+
+
+def _torchrl_path(agent) -> None:
+    """Send ``agent`` through ``TD3Loss``'s own methods and TorchRL's ``SoftUpdate``: the reference."""
+    agent.loss._bound_networks = lambda: None
+    agent.target_updater = SoftUpdate(agent.loss, tau=agent.config.tau)
+
+
+@pytest.mark.parametrize("name", ["td3", "td3_nomu", "td3_huber", "hyperl"])
+def test_bound_networks_compute_torchrl_td3_losses_bit_for_bit(name):
+    env = GyreEnv(batch_size=[8], seed=0)
+    with torch.no_grad():
+        batches = [td.reshape(-1) for td in env.rollout(8, break_when_any_done=False).split(2, dim=1)]
+    small = {"hidden": [32], "embedding": [16, 16, 16]} if name == "hyperl" else {"hidden": [32, 32]}
+    runs = []
+    for reference in (False, True):
+        torch.manual_seed(0)
+        agent = build_agent(name, env, small)
+        if reference:
+            _torchrl_path(agent)
+        else:
+            assert agent.loss._bound_networks() is not None  # the lean path is the one under test
+        optimizers = agent.optimizers()
+        torch.manual_seed(1)
+        losses = [_update(agent, optimizers, batch, update_actor=i % 2 == 1) for i, batch in enumerate(batches)]
+        runs.append((losses, agent.loss.state_dict()))
+    (lean_losses, lean_state), (ref_losses, ref_state) = runs
+    for (lean_critic, lean_actor), (ref_critic, ref_actor) in zip(lean_losses, ref_losses, strict=True):
+        assert torch.equal(lean_critic, ref_critic)
+        assert (lean_actor is None and ref_actor is None) or torch.equal(lean_actor, ref_actor)
+    for key in ref_state:
+        assert torch.equal(lean_state[key], ref_state[key]), key
+
+
+def test_bound_networks_follow_a_loaded_state_dict():
+    """A checkpoint loaded after the first update (resume) is what the bound networks then compute with."""
+    env = GyreEnv(batch_size=[8], seed=0)
+    with torch.no_grad():
+        batch = env.rollout(2, break_when_any_done=False).reshape(-1)
+    agents = []
+    for seed in (0, 1):
+        torch.manual_seed(seed)
+        agents.append(build_agent("td3", env, {"hidden": [32, 32]}))
+    resumed, source = agents
+    resumed.loss.actor_loss(batch)  # binds the networks to resumed's first weights
+    resumed.loss.load_state_dict(source.loss.state_dict())
+    for loss in ("value_loss", "actor_loss"):
+        torch.manual_seed(2)
+        expected = getattr(source.loss, loss)(batch)[0]
+        torch.manual_seed(2)
+        assert torch.equal(getattr(resumed.loss, loss)(batch)[0], expected), loss
+    resumed.target_updater.step(), source.target_updater.step()
+    for key, value in source.loss.state_dict().items():
+        assert torch.equal(resumed.loss.state_dict()[key], value), key
