@@ -1,6 +1,6 @@
 """Collection throughput: the training ``Collector`` against a bare ``env.step`` loop, per agent and ``n_envs``.
 
-The collector is built as ``hyperrl/trainer.py`` builds it: ``TransformedEnv(env, InitTracker())``,
+The collector is the trainer's (``hyperrl.trainer.make_collector``): the bare env,
 the agent's ``exploration_policy`` (``hyperrl.agents.build_agent``, the agent's default widths, i.e.
 the paper's), ``frames_per_batch = n_envs * max_steps`` and ``reset_at_each_iter=True``: one
 collection is ``n_envs`` whole episodes, reset (KS burn-in included) and all. The bare loop does the
@@ -35,12 +35,12 @@ from pathlib import Path
 import torch
 from omegaconf import OmegaConf
 from torchrl.collectors import Collector
-from torchrl.envs import InitTracker, TransformedEnv
 
 from hyperrl.agents import AGENTS, build_agent
 from hyperrl.cli import OneLineArgumentParser
 from hyperrl.envs import make_env
 from hyperrl.envs.base import ParametricEnv
+from hyperrl.trainer import make_collector
 
 CONF = Path(__file__).resolve().parents[1] / "conf" / "env"
 EFFICIENCY_AGENT = "td3"
@@ -105,14 +105,11 @@ def bare_loop(env: ParametricEnv, seed: int) -> Callable[[], None]:
 
 def collector_run(env: ParametricEnv, policy, device: torch.device, **options) -> tuple[Collector, Callable[[], None]]:
     """The trainer's collector over ``env`` (``options`` override its keywords) and one call of it."""
-    kwargs = dict(
-        frames_per_batch=env.n_envs * env.max_steps,
-        total_frames=-1,
-        reset_at_each_iter=True,
-        device=device,
-        storing_device=device,
-    )
-    collector = Collector(TransformedEnv(env, InitTracker()), policy, **{**kwargs, **options})
+    if options:
+        kwargs = dict(frames_per_batch=env.n_envs * env.max_steps, total_frames=-1, reset_at_each_iter=True)
+        collector = Collector(env, policy, device=device, storing_device=device, **{**kwargs, **options})
+    else:
+        collector = make_collector(env, policy, env.n_envs * env.max_steps)
     iterator = iter(collector)
 
     def run() -> None:

@@ -48,6 +48,7 @@ __all__ = [
     "env_dims",
     "SingleCriticActorTD3Loss",
     "ForeachSoftUpdate",
+    "ClampedGaussianNoise",
 ]
 
 ALGORITHMS = ("td3", "sac")
@@ -258,6 +259,29 @@ class SingleCriticActorTD3Loss(TD3Loss):
         return loss_actor, {"state_action_value_actor": q1.detach()}
 
 
+class ClampedGaussianNoise(AdditiveGaussianModule):
+    """``AdditiveGaussianModule`` whose projection onto the action bounds is a plain clamp, bounds cached.
+
+    The same normal draw and the same values: ``Bounded.project`` clamps too, and clamping is exact. It
+    skips the spec lookup and the ``is_in`` test that precede that clamp on every call, which at
+    ``n_envs = 1`` cost more than the td3 actor itself (``benchmarks/collect.py``).
+    """
+
+    _bounds: tuple[torch.Tensor, torch.Tensor] | None = None
+
+    def _apply(self, fn, *args, **kwargs):
+        self._bounds = None
+        return super()._apply(fn, *args, **kwargs)
+
+    def _add_noise(self, action: torch.Tensor) -> torch.Tensor:
+        if self._bounds is None or self._bounds[0].device != action.device:
+            space = self.spec[self.action_key].space
+            self._bounds = (space.low.to(action.device), space.high.to(action.device))
+        noise = torch.normal(mean=self.mean.expand(action.shape), std=self.std.expand(action.shape))
+        low, high = self._bounds
+        return torch.clamp(action + noise.to(action.device) * self.sigma, low.expand_as(action), high.expand_as(action))
+
+
 class ForeachSoftUpdate(SoftUpdate):
     """``SoftUpdate`` whose step is one ``torch._foreach_lerp_`` over every (target, source) pair.
 
@@ -446,7 +470,7 @@ def build_agent(
     else:
         exploration = TensorDictSequential(
             actor,
-            AdditiveGaussianModule(
+            ClampedGaussianNoise(
                 spec=action_spec,
                 sigma_init=float(config.exploration_sigma),
                 sigma_end=float(config.exploration_sigma),

@@ -23,9 +23,10 @@ from typing import Any
 import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
-from torchrl.envs import InitTracker, TransformedEnv
+from torchrl.envs import EnvBase
 from tqdm.auto import tqdm
 
 from hyperrl.agents import AGENTS, Agent, Optimizers, build_agent, env_dims
@@ -329,6 +330,26 @@ class WandbRun:
 
 
 # ---------------------------------------------------------------------------- the loop
+def make_collector(
+    env: EnvBase, policy: TensorDictModuleBase | None, frames_per_batch: int, init_random_frames: int | None = None
+) -> Collector:
+    """The training ``Collector``: ``frames_per_batch`` frames per iteration, every env reset at its start.
+
+    The env goes in bare, without a transform: nothing downstream reads a transform's keys, and a
+    ``TransformedEnv`` costs a tenth of a KS step at ``n_envs = 1`` (``benchmarks/collect.py``).
+    """
+    return Collector(
+        env,
+        policy,
+        frames_per_batch=frames_per_batch,
+        total_frames=-1,
+        init_random_frames=init_random_frames,
+        reset_at_each_iter=True,
+        device=env.device,
+        storing_device=env.device,
+    )
+
+
 def _step(optimizer: torch.optim.Optimizer, loss: torch.Tensor) -> None:
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
@@ -492,16 +513,11 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path, check_only: 
         with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
             torch.manual_seed(seed + 20_000)
             progress.random_return = float(evaluate(eval_env, None, eval_env_seed)["return"].mean())
-    train_env = TransformedEnv(env, InitTracker())
-    collector = Collector(
-        train_env,
+    collector = make_collector(
+        env,
         agent.exploration_policy,
-        frames_per_batch=frames_per_batch,
-        total_frames=-1,
+        frames_per_batch,
         init_random_frames=max(0, warmup_iterations - progress.iteration) * frames_per_batch or None,
-        reset_at_each_iter=True,
-        device=device,
-        storing_device=device,
     )
     if checkpoint is not None:  # after the collector's construction-time reset, as in the first run
         torch.set_rng_state(checkpoint["rng"]["torch"])
