@@ -335,8 +335,10 @@ def make_collector(
 ) -> Collector:
     """The training ``Collector``: ``frames_per_batch`` frames per iteration, every env reset at its start.
 
-    The env goes in bare, without a transform: nothing downstream reads a transform's keys, and a
-    ``TransformedEnv`` costs a tenth of a KS step at ``n_envs = 1`` (``benchmarks/collect.py``).
+    The env goes in bare. TorchRL asks for an ``InitTracker`` by default (and would append one from
+    v0.16), for recurrent policies and noise processes that restart with each episode; these
+    feed-forward policies read no ``is_init``, and the ``TransformedEnv`` costs a tenth of a KS step at
+    ``n_envs = 1`` (``benchmarks/collect.py``).
     """
     return Collector(
         env,
@@ -347,6 +349,7 @@ def make_collector(
         reset_at_each_iter=True,
         device=env.device,
         storing_device=env.device,
+        auto_register_policy_transforms=False,
     )
 
 
