@@ -11,6 +11,12 @@ device: auto          # auto | cpu | cuda | cuda:1 ...
 torch_threads: 1      # intra-op threads on CPU; measured: 2 threads are 5-10x slower once another process shares 2 cores
 resume: false         # true: continue from checkpoint.pt in hydra.run.dir
 
+collector:
+  # false: an iteration continues from the collector's own reset of the envs that ended at the last
+  # frame (one KS burn-in per episode instead of two); the trainer still resets an iteration that would
+  # start with an env mid-episode. true: every env reset at each iteration (the study's runs).
+  reset_at_each_iter: false
+
 logger:
   progress: true      # tqdm bar
   wandb:

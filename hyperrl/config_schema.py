@@ -188,6 +188,14 @@ class LoggerConfig:
 
 
 @dataclass
+class CollectorConfig:
+    """How the training ``Collector`` runs (:func:`hyperrl.trainer.make_collector`)."""
+
+    # The default is what runs made before the option did; conf/config.yaml sets false (benchmarks/collect.py).
+    reset_at_each_iter: bool = True
+
+
+@dataclass
 class TrainSchema:
     """``conf/config.yaml``: one training run. ``env`` is typed by its system's schema (the env yaml's defaults)."""
 
@@ -199,6 +207,7 @@ class TrainSchema:
     torch_threads: int | None = 1  # null or 0: torch's default
     resume: Any = False  # true | false | auto (checked by the trainer: OmegaConf has no bool-or-str type)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
+    collector: CollectorConfig = field(default_factory=CollectorConfig)
 
 
 def register(store: ConfigStore | None = None) -> None:

@@ -331,9 +331,19 @@ class WandbRun:
 
 # ---------------------------------------------------------------------------- the loop
 def make_collector(
-    env: EnvBase, policy: TensorDictModuleBase | None, frames_per_batch: int, init_random_frames: int | None = None
+    env: EnvBase,
+    policy: TensorDictModuleBase | None,
+    frames_per_batch: int,
+    init_random_frames: int | None = None,
+    reset_at_each_iter: bool = True,
 ) -> Collector:
-    """The training ``Collector``: ``frames_per_batch`` frames per iteration, every env reset at its start.
+    """The training ``Collector``: ``frames_per_batch`` frames per iteration.
+
+    ``reset_at_each_iter=True`` resets every env at the start of each iteration, as TorchRL's option
+    does. With ``False`` an iteration continues from the collector's own reset of the envs that ended
+    at the previous iteration's last frame; the trainer resets the iterations that would start with an
+    env mid-episode (see :func:`train`), so both modes collect whole, independent episodes, and
+    ``False`` saves a KS burn-in per iteration (``benchmarks/collect.py``).
 
     The env goes in bare. TorchRL asks for an ``InitTracker`` by default (and would append one from
     v0.16), for recurrent policies and noise processes that restart with each episode; these
@@ -346,7 +356,7 @@ def make_collector(
         frames_per_batch=frames_per_batch,
         total_frames=-1,
         init_random_frames=init_random_frames,
-        reset_at_each_iter=True,
+        reset_at_each_iter=reset_at_each_iter,
         device=env.device,
         storing_device=env.device,
         auto_register_policy_transforms=False,
@@ -482,6 +492,13 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path, check_only: 
     checkpoint = load_checkpoint(checkpoint_path, device) if resume else None
     if checkpoint is not None and not _same_run(checkpoint["config"], config):
         raise ConfigError(f"resume=true: the config differs from the one of the run in {run_dir}")
+    # A run keeps the collection mode it started with. Configs made before the option hold no
+    # ``collector`` section: they ran with a reset at each iteration, and so they re-run.
+    mode_source = checkpoint["config"] if checkpoint is not None else config
+    reset_at_each_iter = (mode_source.get("collector") or {}).get("reset_at_each_iter", True)
+    if not isinstance(reset_at_each_iter, bool):
+        raise ConfigError(f"collector.reset_at_each_iter must be true or false, got {reset_at_each_iter!r}")
+    config["collector"] = {**(config.get("collector") or {}), "reset_at_each_iter": reset_at_each_iter}
     if check_only:
         return {"checked": True, "resume": checkpoint is not None}
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -516,17 +533,23 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path, check_only: 
         with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
             torch.manual_seed(seed + 20_000)
             progress.random_return = float(evaluate(eval_env, None, eval_env_seed)["return"].mean())
+    if checkpoint is not None and not reset_at_each_iter:
+        # The iteration after the checkpoint continues from the envs' last reset: replay it as the
+        # collector's construction-time reset, from the env generator's state just before it.
+        env.set_rng_state(checkpoint["rng"]["env_at_reset"])
     collector = make_collector(
         env,
         agent.exploration_policy,
         frames_per_batch,
         init_random_frames=max(0, warmup_iterations - progress.iteration) * frames_per_batch or None,
+        reset_at_each_iter=reset_at_each_iter,
     )
     if checkpoint is not None:  # after the collector's construction-time reset, as in the first run
         torch.set_rng_state(checkpoint["rng"]["torch"])
         if device.type == "cuda" and checkpoint["rng"].get("cuda") is not None:
             torch.cuda.set_rng_state(checkpoint["rng"]["cuda"], device)
-        env.set_rng_state(checkpoint["rng"]["env"])
+        if reset_at_each_iter:
+            env.set_rng_state(checkpoint["rng"]["env"])
 
     # ---- 3. Algorithm 2: collect, update, evaluate, log, checkpoint
     bar = tqdm(
@@ -546,6 +569,8 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path, check_only: 
             progress.iteration += 1
             progress.frames += data.numel()
             buffer.extend(data.reshape(-1).select(*BUFFER_KEYS))
+            if not reset_at_each_iter and not bool(data["next", "done"][..., -1, :].all()):
+                collector.reset()  # an env is mid-episode (a goal reached, a KS divergence): start afresh
             nxt = data["next"]
             sums, lengths, _ = episode_sums(
                 torch.cat([nxt["reward"], nxt["state_cost"], nxt["action_cost"]], dim=-1),
@@ -631,6 +656,7 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path, check_only: 
                         "rng": {
                             "torch": torch.get_rng_state(),
                             "env": env.get_rng_state(),
+                            "env_at_reset": env.rng_state_at_last_reset(),
                             "cuda": torch.cuda.get_rng_state(device) if device.type == "cuda" else None,
                         },
                         "progress": asdict(progress),

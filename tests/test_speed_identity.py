@@ -85,7 +85,8 @@ def digests(td: TensorDictBase) -> dict[str, str]:
 
 
 def smoke_metrics(overrides: list[str], run_dir: Path) -> list[dict[str, str]]:
-    train(make_cfg(*overrides), run_dir)
+    # The study's collection mode: the recorded metrics are the committed runs' code path.
+    train(make_cfg("collector.reset_at_each_iter=true", *overrides), run_dir)
     with open(run_dir / "metrics.csv", newline="") as fh:
         return [{k: v for k, v in row.items() if k != "seconds"} for row in csv.DictReader(fh)]
 

@@ -85,7 +85,7 @@ def test_td3_smoke_runs_match_the_recorded_reference(tmp_path, name):
     reference = json.loads(REFERENCE.read_text())
     if _platform() != reference["platform"]:
         pytest.skip(f"reference recorded on {reference['platform']}, this is {_platform()}")
-    train(make_cfg(f"agent={name}", *reference["overrides"]), tmp_path)
+    train(make_cfg(f"agent={name}", "collector.reset_at_each_iter=true", *reference["overrides"]), tmp_path)
     with open(tmp_path / "metrics.csv", newline="") as fh:
         rows = [{k: v for k, v in row.items() if k != "seconds"} for row in csv.DictReader(fh)]
     expected = reference["runs"][name]

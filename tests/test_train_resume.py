@@ -45,9 +45,8 @@ def killed_after_checkpoints(n: int) -> Iterator[None]:
         trainer._atomic_save = real_save
 
 
-@pytest.mark.parametrize("env", ["gyre_param", "ks_param"])
-def test_resume_after_checkpoint_matches_uninterrupted(tmp_path, env):
-    cfg = make_cfg(f"env={env}", "agent=hyperl")
+def assert_resume_matches_uninterrupted(tmp_path: Path, *overrides: str) -> list[dict[str, str]]:
+    cfg = make_cfg(*overrides)
     trainer.train(cfg, tmp_path / "full")
     reference = read_rows(tmp_path / "full" / "metrics.csv")
     assert len(reference) == cfg.protocol.total_episodes
@@ -55,8 +54,60 @@ def test_resume_after_checkpoint_matches_uninterrupted(tmp_path, env):
     with killed_after_checkpoints(2):
         trainer.train(cfg, tmp_path / "cut")
     assert len(read_rows(tmp_path / "cut" / "metrics.csv")) < len(reference)
-    trainer.train(make_cfg(f"env={env}", "agent=hyperl", "resume=true"), tmp_path / "cut")
+    trainer.train(make_cfg(*overrides, "resume=true"), tmp_path / "cut")
     assert read_rows(tmp_path / "cut" / "metrics.csv") == reference
+    return reference
+
+
+@pytest.mark.parametrize("reset_at_each_iter", ["true", "false"])
+@pytest.mark.parametrize("env", ["gyre_param", "ks_param"])
+def test_resume_after_checkpoint_matches_uninterrupted(tmp_path, env, reset_at_each_iter):
+    assert_resume_matches_uninterrupted(
+        tmp_path, f"env={env}", "agent=hyperl", f"collector.reset_at_each_iter={reset_at_each_iter}"
+    )
+
+
+def test_iterations_that_would_start_mid_episode_are_reset_and_resume_exactly(tmp_path, monkeypatch):
+    """A wide gyre goal ends episodes early, so some collections end with an env mid-episode."""
+    resets = {"n": 0}
+    real_reset = trainer.Collector.reset
+
+    def counted_reset(self, *args, **kwargs):
+        resets["n"] += 1
+        return real_reset(self, *args, **kwargs)
+
+    monkeypatch.setattr(trainer.Collector, "reset", counted_reset)
+    rows = assert_resume_matches_uninterrupted(
+        tmp_path, "env=gyre_param", "env.goal_tolerance=0.3", "agent=td3", "collector.reset_at_each_iter=false"
+    )
+    assert any(int(row["length"]) < 12 for row in rows)  # episodes did end early
+    assert resets["n"] > 0  # and the trainer reset the collections they left mid-episode
+
+
+@pytest.mark.parametrize(("reset_at_each_iter", "per_iteration"), [("true", 2), ("false", 1)])
+def test_ks_collections_burn_in_once_without_a_reset_at_each_iteration(
+    tmp_path, monkeypatch, reset_at_each_iter, per_iteration
+):
+    from hyperrl.envs import KSEnv
+
+    envs, burn_ins = [], {}
+    real_make_env, real_reset_rows = trainer.make_env, KSEnv._reset_rows
+
+    def recorded_make_env(*args, **kwargs):
+        envs.append(real_make_env(*args, **kwargs))  # the training env first, then the evaluation env
+        return envs[-1]
+
+    def counted(self, rows, state):
+        burn_ins[id(self)] = burn_ins.get(id(self), 0) + (state is None)
+        return real_reset_rows(self, rows, state)
+
+    monkeypatch.setattr(trainer, "make_env", recorded_make_env)
+    monkeypatch.setattr(KSEnv, "_reset_rows", counted)
+    cfg = make_cfg("env=ks_param", "agent=td3", f"collector.reset_at_each_iter={reset_at_each_iter}")
+    summary = trainer.train(cfg, tmp_path)
+    iterations = summary["episodes"] // cfg.protocol.n_envs
+    # the collector's construction-time reset, then each iteration's resets
+    assert burn_ins[id(envs[0])] == 1 + per_iteration * iterations
 
 
 def test_kill_between_metrics_and_checkpoint_loses_nothing(tmp_path, monkeypatch):

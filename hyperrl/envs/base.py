@@ -48,6 +48,7 @@ class ParametricEnv(EnvBase):
         self.dtype = dtype
         self.n_envs = max(1, batch_size.numel())
         self._rng = torch.Generator(device=device)
+        self._rng_state_at_reset = self._rng.get_state()
         self._step_count = torch.zeros(self.n_envs, dtype=torch.long, device=device)
         self._params = torch.zeros(self.n_envs, self.params_dim, dtype=dtype, device=device)
         self._make_specs()
@@ -89,6 +90,14 @@ class ParametricEnv(EnvBase):
     def set_rng_state(self, state: torch.Tensor) -> None:
         self._rng.set_state(state.cpu())
 
+    def rng_state_at_last_reset(self) -> torch.Tensor:
+        """The generator's state just before the last reset that started episodes (for checkpoints).
+
+        Restoring it and resetting the same rows again replays that reset: the same parameters and
+        initial states, hence the same env state.
+        """
+        return self._rng_state_at_reset
+
     def _uniform(self, n: int, bounds: tuple[float, float]) -> torch.Tensor:
         low, high = bounds
         u = torch.rand(n, generator=self._rng, device=self.device, dtype=self.dtype)
@@ -124,6 +133,7 @@ class ParametricEnv(EnvBase):
             params = self._flat(tensordict, "params", self.params_dim)
             state = self._flat(tensordict, "state", self.state_dim)
         if rows.numel():
+            self._rng_state_at_reset = self._rng.get_state()
             self._step_count[rows] = 0
             given_params = None if params is None else params[rows]
             self._params[rows] = given_params if given_params is not None else self._sample_params(rows.numel())
