@@ -2,8 +2,9 @@
 
 The collector is the trainer's (``hyperrl.trainer.make_collector``): the bare env,
 the agent's ``exploration_policy`` (``hyperrl.agents.build_agent``, the agent's default widths, i.e.
-the paper's), ``frames_per_batch = n_envs * max_steps`` and ``reset_at_each_iter=True``: one
-collection is ``n_envs`` whole episodes, reset (KS burn-in included) and all. The bare loop does the
+the paper's), ``frames_per_batch = n_envs * max_steps`` and conf/config.yaml's
+``collector.reset_at_each_iter`` (``--other-mode`` also times the other one): one collection is
+``n_envs`` whole episodes, reset (KS burn-in included) and all. The bare loop does the
 same work without a policy or a collector: ``env.reset()`` then ``max_steps`` calls of ``env.step`` with
 uniform random actions. The two are timed in alternating windows (bare, collector, bare, ...), so
 that the drifting load of a shared machine hits both; the best window of each is kept.
@@ -16,9 +17,10 @@ against a plain ``mv`` over a matrix of the same size), and, with ``--compile``,
     python benchmarks/collect.py                  # ks_param and gyre_param, td3 and hyperl, n_envs 1 10 100
     python benchmarks/collect.py --quick          # smoke run (short episodes, n_envs 1 and 10)
     python benchmarks/collect.py --compile        # + compile_policy rows
+    python benchmarks/collect.py --agents td3 --systems ks_param --n-envs 1 --repeats 5 --other-mode
 
 The last line is ``collector_efficiency_n1: <x>``: the td3 collector's frames/s at ``n_envs = 1`` over
-the bare loop's, the lower of the systems measured.
+the bare loop's, in the trainer's collection mode, the lower of the systems measured.
 """
 
 from __future__ import annotations
@@ -43,6 +45,8 @@ from hyperrl.envs.base import ParametricEnv
 from hyperrl.trainer import make_collector
 
 CONF = Path(__file__).resolve().parents[1] / "conf" / "env"
+# What ``python train.py`` collects with (``collector.reset_at_each_iter`` in conf/config.yaml).
+TRAINER_RESET_AT_EACH_ITER = bool(OmegaConf.load(CONF.parent / "config.yaml").collector.reset_at_each_iter)
 EFFICIENCY_AGENT = "td3"
 
 
@@ -103,17 +107,26 @@ def bare_loop(env: ParametricEnv, seed: int) -> Callable[[], None]:
     return run
 
 
-def collector_run(env: ParametricEnv, policy, device: torch.device, **options) -> tuple[Collector, Callable[[], None]]:
-    """The trainer's collector over ``env`` (``options`` override its keywords) and one call of it."""
+def collector_run(
+    env: ParametricEnv, policy, device: torch.device, reset_at_each_iter: bool, **options
+) -> tuple[Collector, Callable[[], None]]:
+    """The trainer's collector over ``env`` (``options`` override its keywords) and one iteration of it.
+
+    As in the trainer, without ``reset_at_each_iter`` an iteration that would start with an env
+    mid-episode is reset.
+    """
+    frames = env.n_envs * env.max_steps
     if options:
-        kwargs = dict(frames_per_batch=env.n_envs * env.max_steps, total_frames=-1, reset_at_each_iter=True)
+        kwargs = dict(frames_per_batch=frames, total_frames=-1, reset_at_each_iter=reset_at_each_iter)
         collector = Collector(env, policy, device=device, storing_device=device, **{**kwargs, **options})
     else:
-        collector = make_collector(env, policy, env.n_envs * env.max_steps)
+        collector = make_collector(env, policy, frames, reset_at_each_iter=reset_at_each_iter)
     iterator = iter(collector)
 
     def run() -> None:
-        next(iterator)
+        data = next(iterator)
+        if not reset_at_each_iter and not bool(data["next", "done"][..., -1, :].all()):
+            collector.reset()
 
     return collector, run
 
@@ -168,7 +181,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--threads", type=int, default=1, help="torch.set_num_threads (default 1, as train.py)")
     parser.add_argument("--compile", action="store_true", help="also time the collector with compile_policy=True")
     parser.add_argument(
-        "--prototypes", action="store_true", help="also time collector settings that would change the numbers"
+        "--other-mode",
+        action="store_true",
+        help="also time the collection mode that conf/config.yaml does not pick (collector.reset_at_each_iter)",
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true", help="smoke run: 50-step episodes, n_envs 1 and 10")
@@ -213,23 +228,23 @@ def main(argv: list[str] | None = None) -> int:
             bare = Timed("bare", bare_loop(env_bare, args.seed), env_bare.n_envs * env_bare.max_steps)
             items, collectors = [bare], []
             for agent_name in args.agents:
-                variants = [("", {})]
+                mode = TRAINER_RESET_AT_EACH_ITER
+                variants = [("", mode, {})]
                 if args.compile:
-                    variants.append((" compile_policy", {"compile_policy": True}))
-                if args.prototypes:
-                    # Not the trainer's: without reset_at_each_iter, the collector's own reset of the envs
-                    # that end at the last frame starts the next collection, so a KS collection burns in
-                    # once instead of twice. It draws fewer random numbers, hence other episodes.
-                    variants.append((" prototype reset_at_each_iter=False", {"reset_at_each_iter": False}))
-                for label, options in variants:
+                    variants.append((" compile_policy", mode, {"compile_policy": True}))
+                if args.other_mode:
+                    # Without reset_at_each_iter, the collector's own reset of the envs that end at the last
+                    # frame starts the next collection: a KS collection burns in once instead of twice.
+                    variants.append((f" reset_at_each_iter={not mode}", not mode, {}))
+                for label, reset_at_each_iter, options in variants:
                     env = new_env(system, n_envs, args.max_steps, device, args.seed)
                     agent = build_agent(agent_name, env, device=device)
-                    collector, run = collector_run(env, agent.exploration_policy, device, **options)
+                    collector, run = collector_run(env, agent.exploration_policy, device, reset_at_each_iter, **options)
                     start = time.perf_counter()
                     run()  # warm-up: first reset, lazy buffers, compilation
                     _sync(device)
                     warm = time.perf_counter() - start
-                    if options:
+                    if label:
                         print(f"  [{system} n_envs={n_envs}] {agent_name}{label}: first collection {warm:.1f} s")
                     items.append(Timed(agent_name + label, run, env.n_envs * env.max_steps))
                     collectors.append(collector)
