@@ -42,16 +42,24 @@ def hand_written_td3_update(agent, optimizers, batch, update_actor: bool) -> Non
     agent.target_updater.step()
 
 
-@pytest.mark.parametrize("name", ["td3", "hyperl"])
-def test_generic_update_is_the_td3_update(name):
+def gyre_batches(steps: int) -> tuple[GyreEnv, list]:
+    """A gyre env of 8 and its random-action rollout of ``steps`` steps, as replay batches of 16."""
     env = GyreEnv(batch_size=[8], seed=0)
     with torch.no_grad():
-        batches = [td.reshape(-1) for td in env.rollout(6, break_when_any_done=False).split(2, dim=1)]
-    small = {"hidden": [32], "embedding": [16, 16, 16]} if name == "hyperl" else {"hidden": [32, 32]}
+        return env, [td.reshape(-1) for td in env.rollout(steps, break_when_any_done=False).split(2, dim=1)]
+
+
+def small(name: str) -> dict:
+    return {"hidden": [32], "embedding": [16, 16, 16]} if name == "hyperl" else {"hidden": [32, 32]}
+
+
+@pytest.mark.parametrize("name", ["td3", "hyperl"])
+def test_generic_update_is_the_td3_update(name):
+    env, batches = gyre_batches(6)
     states = []
     for step in (_update, hand_written_td3_update):
         torch.manual_seed(0)
-        agent = build_agent(name, env, small)
+        agent = build_agent(name, env, small(name))
         optimizers = agent.optimizers()
         assert len(optimizers) == 2  # actor and critic: the layout of the committed checkpoints
         torch.manual_seed(1)  # the same target-policy smoothing noise on both sides
@@ -101,14 +109,11 @@ def _torchrl_path(agent) -> None:
 
 @pytest.mark.parametrize("name", ["td3", "td3_nomu", "td3_huber", "hyperl"])
 def test_bound_networks_compute_torchrl_td3_losses_bit_for_bit(name):
-    env = GyreEnv(batch_size=[8], seed=0)
-    with torch.no_grad():
-        batches = [td.reshape(-1) for td in env.rollout(8, break_when_any_done=False).split(2, dim=1)]
-    small = {"hidden": [32], "embedding": [16, 16, 16]} if name == "hyperl" else {"hidden": [32, 32]}
+    env, batches = gyre_batches(8)
     runs = []
     for reference in (False, True):
         torch.manual_seed(0)
-        agent = build_agent(name, env, small)
+        agent = build_agent(name, env, small(name))
         if reference:
             _torchrl_path(agent)
         else:
