@@ -42,7 +42,7 @@ from hyperrl.agents import AGENTS, build_agent
 from hyperrl.cli import OneLineArgumentParser
 from hyperrl.envs import make_env
 from hyperrl.envs.base import ParametricEnv
-from hyperrl.trainer import make_collector
+from hyperrl.trainer import make_collector, reset_if_mid_episode
 
 CONF = Path(__file__).resolve().parents[1] / "conf" / "env"
 # What ``python train.py`` collects with (``collector.reset_at_each_iter`` in conf/config.yaml).
@@ -125,8 +125,8 @@ def collector_run(
 
     def run() -> None:
         data = next(iterator)
-        if not reset_at_each_iter and not bool(data["next", "done"][..., -1, :].all()):
-            collector.reset()
+        if not reset_at_each_iter:
+            reset_if_mid_episode(collector, data)
 
     return collector, run
 

@@ -174,7 +174,7 @@ class SingleCriticActorTD3Loss(TD3Loss):
       the critics are looped over (``deactivate_vmap=True``), both losses call networks bound to their
       parameter sets (:class:`_BoundNetwork`) on plain tensors: the same operations in the same order
       as ``TD3Loss.value_loss`` and ``actor_loss``, the same random draws, equal losses and gradients
-      (``tests/test_agents.py``), 1.3x the updates/s of the MLP baselines (``benchmarks/updates.py``).
+      (``tests/test_td3_reproducible.py``), 1.3x the updates/s of the MLP baselines (``benchmarks/updates.py``).
       Other networks take TorchRL's own path.
     """
 

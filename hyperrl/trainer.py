@@ -342,7 +342,7 @@ def make_collector(
     ``reset_at_each_iter=True`` resets every env at the start of each iteration, as TorchRL's option
     does. With ``False`` an iteration continues from the collector's own reset of the envs that ended
     at the previous iteration's last frame; the trainer resets the iterations that would start with an
-    env mid-episode (see :func:`train`), so both modes collect whole, independent episodes, and
+    env mid-episode (:func:`reset_if_mid_episode`), so both modes collect whole, independent episodes, and
     ``False`` saves a KS burn-in per iteration (``benchmarks/collect.py``).
 
     The env goes in bare. TorchRL asks for an ``InitTracker`` by default (and would append one from
@@ -361,6 +361,18 @@ def make_collector(
         storing_device=env.device,
         auto_register_policy_transforms=False,
     )
+
+
+def reset_if_mid_episode(collector: Collector, batch: TensorDictBase) -> bool:
+    """Reset ``collector`` if an env of ``batch`` (``(n_envs, frames)``) was mid-episode at its last frame.
+
+    For ``reset_at_each_iter=False``: then the next iteration starts with every env at a fresh episode,
+    as with ``True``. Returns whether it reset.
+    """
+    if bool(batch["next", "done"][..., -1, :].all()):
+        return False
+    collector.reset()
+    return True
 
 
 def _step(optimizer: torch.optim.Optimizer, loss: torch.Tensor) -> None:
@@ -569,8 +581,8 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path, check_only: 
             progress.iteration += 1
             progress.frames += data.numel()
             buffer.extend(data.reshape(-1).select(*BUFFER_KEYS))
-            if not reset_at_each_iter and not bool(data["next", "done"][..., -1, :].all()):
-                collector.reset()  # an env is mid-episode (a goal reached, a KS divergence): start afresh
+            if not reset_at_each_iter:
+                reset_if_mid_episode(collector, data)  # after a gyre goal or a KS divergence
             nxt = data["next"]
             sums, lengths, _ = episode_sums(
                 torch.cat([nxt["reward"], nxt["state_cost"], nxt["action_cost"]], dim=-1),
