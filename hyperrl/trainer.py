@@ -348,7 +348,8 @@ def make_collector(
     The env goes in bare. TorchRL asks for an ``InitTracker`` by default (and would append one from
     v0.16), for recurrent policies and noise processes that restart with each episode; these
     feed-forward policies read no ``is_init``, and the ``TransformedEnv`` costs a tenth of a KS step at
-    ``n_envs = 1`` (``benchmarks/collect.py``).
+    ``n_envs = 1`` (``benchmarks/collect.py``). Nor does it track trajectory ids: episodes are cut by
+    their ``done`` flags, and the replay buffer samples transitions uniformly.
     """
     return Collector(
         env,
@@ -360,6 +361,7 @@ def make_collector(
         device=env.device,
         storing_device=env.device,
         auto_register_policy_transforms=False,
+        track_traj_ids=False,
     )
 
 
