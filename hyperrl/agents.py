@@ -176,6 +176,18 @@ class SingleCriticActorTD3Loss(TD3Loss):
       as ``TD3Loss.value_loss`` and ``actor_loss``, the same random draws, equal losses and gradients
       (``tests/test_td3_reproducible.py``), 1.3x the updates/s of the MLP baselines (``benchmarks/updates.py``).
       Other networks take TorchRL's own path.
+
+    Example:
+        >>> import torch
+        >>> from hyperrl.agents import build_agent
+        >>> from hyperrl.envs import GyreEnv
+        >>> env = GyreEnv(batch_size=[16], seed=0)
+        >>> agent = build_agent("td3", env, {"hidden": [32, 32]})
+        >>> batch = env.rollout(2, break_when_any_done=False).reshape(-1)
+        >>> critic_loss, _ = agent.loss.value_loss(batch)
+        >>> actor_loss, _ = agent.loss.actor_loss(batch)
+        >>> critic_loss.shape, actor_loss.requires_grad
+        (torch.Size([]), True)
     """
 
     _bound: dict[str, Any] | None = None
@@ -265,6 +277,15 @@ class ClampedGaussianNoise(AdditiveGaussianModule):
     The same normal draw and the same values: ``Bounded.project`` clamps too, and clamping is exact. It
     skips the spec lookup and the ``is_in`` test that precede that clamp on every call, which at
     ``n_envs = 1`` cost more than the td3 actor itself (``benchmarks/collect.py``).
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded
+        >>> noise = ClampedGaussianNoise(spec=Bounded(-1.0, 1.0, shape=(2,)), sigma_init=0.5, sigma_end=0.5)
+        >>> out = noise(TensorDict(action=torch.full((4, 2), 0.9), batch_size=[4]))["action"]
+        >>> bool(out.abs().max() <= 1.0)
+        True
     """
 
     _bounds: tuple[torch.Tensor, torch.Tensor] | None = None
@@ -288,6 +309,14 @@ class ForeachSoftUpdate(SoftUpdate):
     The same ``lerp_`` per tensor as TorchRL's step, bit for bit, in one kernel launch instead of a
     TensorDict traversal per parameter set. The pairs are collected at the first step; loading a state
     dict copies into the same tensors, so they stay valid.
+
+    Example:
+        >>> from hyperrl.agents import build_agent
+        >>> from hyperrl.envs import GyreEnv
+        >>> agent = build_agent("td3", GyreEnv(batch_size=[2], seed=0), {"hidden": [8, 8]})
+        >>> type(agent.target_updater).__name__
+        'ForeachSoftUpdate'
+        >>> agent.target_updater.step()  # target <- target + tau (online - target), every tensor at once
     """
 
     _pairs: tuple[list[torch.Tensor], list[torch.Tensor]] | None = None

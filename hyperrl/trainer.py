@@ -350,6 +350,17 @@ def make_collector(
     feed-forward policies read no ``is_init``, and the ``TransformedEnv`` costs a tenth of a KS step at
     ``n_envs = 1`` (``benchmarks/collect.py``). Nor does it track trajectory ids: episodes are cut by
     their ``done`` flags, and the replay buffer samples transitions uniformly.
+
+    Example:
+        >>> from hyperrl.agents import build_agent
+        >>> from hyperrl.envs import GyreEnv
+        >>> env = GyreEnv(batch_size=[2], seed=0, max_steps=5)
+        >>> agent = build_agent("td3", env, {"hidden": [8, 8]})
+        >>> collector = make_collector(env, agent.exploration_policy, 10, reset_at_each_iter=False)
+        >>> batch = next(iter(collector))
+        >>> batch.shape, reset_if_mid_episode(collector, batch)  # both episodes ended at the last frame
+        (torch.Size([2, 5]), False)
+        >>> collector.shutdown()
     """
     return Collector(
         env,

@@ -29,8 +29,8 @@ def double_gyre_velocity(
         >>> import torch
         >>> from hyperrl.dynamics import double_gyre_velocity
         >>> u, v = double_gyre_velocity(torch.tensor([0.5]), torch.tensor([0.5]), 0.0, 0.1, 0.25, 0.628)
-        >>> round(float(v), 4)  # at t = 0 the flow is the steady double gyre
-        0.0
+        >>> abs(float(v)) < 1e-6  # at t = 0 the flow is the steady double gyre: no v at the centre
+        True
     """
     a = eps * torch.sin(torch.as_tensor(omega * t, dtype=x.dtype, device=x.device))
     b = 1 - 2 * a
