@@ -108,19 +108,15 @@ def bare_loop(env: ParametricEnv, seed: int) -> Callable[[], None]:
 
 
 def collector_run(
-    env: ParametricEnv, policy, device: torch.device, reset_at_each_iter: bool, **options
+    env: ParametricEnv, policy, reset_at_each_iter: bool, **options
 ) -> tuple[Collector, Callable[[], None]]:
-    """The trainer's collector over ``env`` (``options`` override its keywords) and one iteration of it.
+    """The trainer's collector over ``env`` (``options``: more ``Collector`` keywords) and one iteration of it.
 
     As in the trainer, without ``reset_at_each_iter`` an iteration that would start with an env
     mid-episode is reset.
     """
     frames = env.n_envs * env.max_steps
-    if options:
-        kwargs = dict(frames_per_batch=frames, total_frames=-1, reset_at_each_iter=reset_at_each_iter)
-        collector = Collector(env, policy, device=device, storing_device=device, **{**kwargs, **options})
-    else:
-        collector = make_collector(env, policy, frames, reset_at_each_iter=reset_at_each_iter)
+    collector = make_collector(env, policy, frames, reset_at_each_iter=reset_at_each_iter, **options)
     iterator = iter(collector)
 
     def run() -> None:
@@ -239,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
                 for label, reset_at_each_iter, options in variants:
                     env = new_env(system, n_envs, args.max_steps, device, args.seed)
                     agent = build_agent(agent_name, env, device=device)
-                    collector, run = collector_run(env, agent.exploration_policy, device, reset_at_each_iter, **options)
+                    collector, run = collector_run(env, agent.exploration_policy, reset_at_each_iter, **options)
                     start = time.perf_counter()
                     run()  # warm-up: first reset, lazy buffers, compilation
                     _sync(device)

@@ -57,14 +57,24 @@ def dft_matrices(n_points: int, dtype: torch.dtype, device: torch.device) -> tup
     return forward.to(dtype=dtype, device=device), inverse.reshape(2 * k_modes, n_points).to(dtype=dtype, device=device)
 
 
-def patch_dft(solver: KSSolver) -> KSSolver:
-    """Replace ``solver._square_hat`` by the DFT-matmul route."""
+def dft_square(solver: KSSolver) -> Callable[[torch.Tensor], torch.Tensor]:
+    """``rfft(irfft(v)^2)`` on (re, im) pair tensors ``(..., K, 2)``, as two real DFT matmuls."""
     forward, inverse = dft_matrices(solver.n_points, solver.dtype, solver.device)
     k_modes = solver.n_points // 2 + 1
 
+    def square(v: torch.Tensor) -> torch.Tensor:
+        u = v.flatten(-2) @ inverse
+        return (u * u @ forward).unflatten(-1, (k_modes, 2))
+
+    return square
+
+
+def patch_dft(solver: KSSolver) -> KSSolver:
+    """Replace ``solver._square_hat`` by the DFT-matmul route."""
+    square_pairs = dft_square(solver)
+
     def square_hat(v: torch.Tensor) -> torch.Tensor:
-        u = torch.view_as_real(v).flatten(-2) @ inverse
-        return torch.view_as_complex((u * u @ forward).unflatten(-1, (k_modes, 2)))
+        return torch.view_as_complex(square_pairs(torch.view_as_real(v)))
 
     solver._square_hat = square_hat
     return solver
@@ -134,16 +144,11 @@ def _cmul(c: tuple[torch.Tensor, torch.Tensor], z: torch.Tensor) -> torch.Tensor
 
 def patch_compiled_dft(solver: KSSolver) -> KSSolver:
     """``torch.compile`` of one ETDRK4 step in real (re, im) arithmetic with the ``dft`` squares."""
-    forward, inverse = dft_matrices(solver.n_points, solver.dtype, solver.device)
-    k_modes = solver.n_points // 2 + 1
+    square_hat = dft_square(solver)
     E, E2, QG, negQG, f1G, f2G2, f3G = (
         (c.real.contiguous(), c.imag.contiguous())
         for c in (solver._E, solver._E2, solver._QG, solver._negQG, solver._f1G, solver._f2G2, solver._f3G)
     )
-
-    def square_hat(v: torch.Tensor) -> torch.Tensor:
-        u = v.flatten(-2) @ inverse
-        return (u * u @ forward).unflatten(-1, (k_modes, 2))
 
     def stage(w: torch.Tensor, p_mid: torch.Tensor, p_end: torch.Tensor, *forcing: torch.Tensor) -> torch.Tensor:
         QF, negQF, f1F, f2x4F, f3F = forcing  # every argument a (re, im) pair tensor (..., K, 2)

@@ -222,7 +222,7 @@ def torchrl_path(agent: Agent) -> Agent:
     became one ``_foreach_lerp_`` (same losses bit for bit, ``tests/test_td3_reproducible.py``): timed
     against the project's update, it shows what those two changes are worth.
     """
-    agent.loss._bound_networks = lambda: None  # type: ignore[method-assign]
+    agent.loss.bind_networks = False
     agent.target_updater = SoftUpdate(agent.loss, tau=float(agent.config.tau))
     return agent
 

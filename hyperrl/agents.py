@@ -147,15 +147,14 @@ class _BoundNetwork:
     def __init__(self, network: TensorDictModule, params: TensorDictBase) -> None:
         self.network = copy.deepcopy(network)
         self._slots: list[tuple[dict, str]] = []
-        self.sources: list[torch.Tensor] = []
-        for key, value in params.flatten_keys(".").items():
+        flat = params.flatten_keys(".")
+        for key in flat.keys():
             *path, attr = key.split(".")
             owner = self.network
             for name in path:
                 owner = getattr(owner, name)
             self._slots.append((owner._parameters if attr in owner._parameters else owner._buffers, attr))
-            self.sources.append(value)
-        self.fill(self.sources)
+        self.fill(list(flat.values()))
 
     def fill(self, tensors: list[torch.Tensor]) -> None:
         for (table, attr), tensor in zip(self._slots, tensors, strict=True):
@@ -175,7 +174,8 @@ class SingleCriticActorTD3Loss(TD3Loss):
       parameter sets (:class:`_BoundNetwork`) on plain tensors: the same operations in the same order
       as ``TD3Loss.value_loss`` and ``actor_loss``, the same random draws, equal losses and gradients
       (``tests/test_td3_reproducible.py``), 1.3x the updates/s of the MLP baselines (``benchmarks/updates.py``).
-      Other networks take TorchRL's own path.
+      Other networks, and ``bind_networks = False``, take TorchRL's own path (the reference the tests
+      and ``benchmarks/updates.py`` compare with).
 
     Example:
         >>> import torch
@@ -190,6 +190,7 @@ class SingleCriticActorTD3Loss(TD3Loss):
         (torch.Size([]), True)
     """
 
+    bind_networks: bool = True
     _bound: dict[str, Any] | None = None
 
     def _apply(self, fn, *args, **kwargs):
@@ -197,8 +198,10 @@ class SingleCriticActorTD3Loss(TD3Loss):
         return super()._apply(fn, *args, **kwargs)
 
     def _bound_networks(self) -> dict[str, Any] | None:
-        networks = (self.actor_network, self.qvalue_network)
-        if not (self.deactivate_vmap and all(type(n) is TensorDictModule and len(n.out_keys) == 1 for n in networks)):
+        single_output = all(
+            type(n) is TensorDictModule and len(n.out_keys) == 1 for n in (self.actor_network, self.qvalue_network)
+        )
+        if not (self.bind_networks and self.deactivate_vmap and single_output):
             return None
         if self._bound is None:
             critic, critic_params = self.qvalue_network, self.qvalue_network_params

@@ -336,6 +336,7 @@ def make_collector(
     frames_per_batch: int,
     init_random_frames: int | None = None,
     reset_at_each_iter: bool = True,
+    **collector_options: Any,
 ) -> Collector:
     """The training ``Collector``: ``frames_per_batch`` frames per iteration.
 
@@ -343,7 +344,8 @@ def make_collector(
     does. With ``False`` an iteration continues from the collector's own reset of the envs that ended
     at the previous iteration's last frame; the trainer resets the iterations that would start with an
     env mid-episode (:func:`reset_if_mid_episode`), so both modes collect whole, independent episodes, and
-    ``False`` saves a KS burn-in per iteration (``benchmarks/collect.py``).
+    ``False`` saves a KS burn-in per iteration (``benchmarks/collect.py``). ``collector_options`` go to
+    the ``Collector`` as they are (``benchmarks/collect.py``: ``compile_policy``).
 
     The env goes in bare. TorchRL asks for an ``InitTracker`` by default (and would append one from
     v0.16), for recurrent policies and noise processes that restart with each episode; these
@@ -373,6 +375,7 @@ def make_collector(
         storing_device=env.device,
         auto_register_policy_transforms=False,
         track_traj_ids=False,
+        **collector_options,
     )
 
 

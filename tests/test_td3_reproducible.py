@@ -53,19 +53,34 @@ def small(name: str) -> dict:
     return {"hidden": [32], "embedding": [16, 16, 16]} if name == "hyperl" else {"hidden": [32, 32]}
 
 
+def run_updates(name, env, batches, step=_update, torchrl_path=False):
+    """A fresh ``name`` agent (seed 0) through ``step`` on ``batches`` (noise seed 1, actor every other update).
+
+    ``torchrl_path``: through ``TD3Loss``'s own methods and TorchRL's ``SoftUpdate``, the reference.
+    Returns what each step returned, the optimisers and the final loss state dict.
+    """
+    torch.manual_seed(0)
+    agent = build_agent(name, env, small(name))
+    if torchrl_path:
+        agent.loss.bind_networks = False
+        agent.target_updater = SoftUpdate(agent.loss, tau=agent.config.tau)
+        assert agent.loss._bound_networks() is None
+    else:
+        assert agent.loss._bound_networks() is not None  # TD3 agents take the bound networks by default
+    optimizers = agent.optimizers()
+    torch.manual_seed(1)  # the same target-policy smoothing noise on both sides
+    results = [step(agent, optimizers, batch, update_actor=i % 2 == 1) for i, batch in enumerate(batches)]
+    return results, optimizers, agent.loss.state_dict()
+
+
 @pytest.mark.parametrize("name", ["td3", "hyperl"])
 def test_generic_update_is_the_td3_update(name):
     env, batches = gyre_batches(6)
     states = []
     for step in (_update, hand_written_td3_update):
-        torch.manual_seed(0)
-        agent = build_agent(name, env, small(name))
-        optimizers = agent.optimizers()
+        _, optimizers, state = run_updates(name, env, batches, step)
         assert len(optimizers) == 2  # actor and critic: the layout of the committed checkpoints
-        torch.manual_seed(1)  # the same target-policy smoothing noise on both sides
-        for i, batch in enumerate(batches):
-            step(agent, optimizers, batch, update_actor=i % 2 == 1)
-        states.append(agent.loss.state_dict())
+        states.append(state)
     assert states[0].keys() == states[1].keys()
     for key in states[0]:
         assert torch.equal(states[0][key], states[1][key]), key
@@ -101,28 +116,11 @@ def test_td3_smoke_runs_match_the_recorded_reference(tmp_path, name):
     assert _weights_sha256(tmp_path / "actor.pt") == expected["actor_sha256"]
 
 
-def _torchrl_path(agent) -> None:
-    """Send ``agent`` through ``TD3Loss``'s own methods and TorchRL's ``SoftUpdate``: the reference."""
-    agent.loss._bound_networks = lambda: None
-    agent.target_updater = SoftUpdate(agent.loss, tau=agent.config.tau)
-
-
 @pytest.mark.parametrize("name", ["td3", "td3_nomu", "td3_huber", "hyperl"])
 def test_bound_networks_compute_torchrl_td3_losses_bit_for_bit(name):
     env, batches = gyre_batches(8)
-    runs = []
-    for reference in (False, True):
-        torch.manual_seed(0)
-        agent = build_agent(name, env, small(name))
-        if reference:
-            _torchrl_path(agent)
-        else:
-            assert agent.loss._bound_networks() is not None  # the lean path is the one under test
-        optimizers = agent.optimizers()
-        torch.manual_seed(1)
-        losses = [_update(agent, optimizers, batch, update_actor=i % 2 == 1) for i, batch in enumerate(batches)]
-        runs.append((losses, agent.loss.state_dict()))
-    (lean_losses, lean_state), (ref_losses, ref_state) = runs
+    lean_losses, _, lean_state = run_updates(name, env, batches)
+    ref_losses, _, ref_state = run_updates(name, env, batches, torchrl_path=True)
     for (lean_critic, lean_actor), (ref_critic, ref_actor) in zip(lean_losses, ref_losses, strict=True):
         assert torch.equal(lean_critic, ref_critic)
         assert (lean_actor is None and ref_actor is None) or torch.equal(lean_actor, ref_actor)
@@ -132,13 +130,11 @@ def test_bound_networks_compute_torchrl_td3_losses_bit_for_bit(name):
 
 def test_bound_networks_follow_a_loaded_state_dict():
     """A checkpoint loaded after the first update (resume) is what the bound networks then compute with."""
-    env = GyreEnv(batch_size=[8], seed=0)
-    with torch.no_grad():
-        batch = env.rollout(2, break_when_any_done=False).reshape(-1)
+    env, (batch,) = gyre_batches(2)
     agents = []
     for seed in (0, 1):
         torch.manual_seed(seed)
-        agents.append(build_agent("td3", env, {"hidden": [32, 32]}))
+        agents.append(build_agent("td3", env, small("td3")))
     resumed, source = agents
     resumed.loss.actor_loss(batch)  # binds the networks to resumed's first weights
     resumed.loss.load_state_dict(source.loss.state_dict())
