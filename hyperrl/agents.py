@@ -36,6 +36,7 @@ from hyperrl.nets import (
     mlp_gaussian_actor,
     tanh_normal_actor,
 )
+from hyperrl.nets.precision import set_precision
 
 __all__ = [
     "AgentConfig",
@@ -462,8 +463,12 @@ def build_agent(
     env: EnvBase,
     cfg: Mapping[str, Any] | AgentConfig | None = None,
     device: torch.device | str | None = None,
+    precision: str = "fp32",
 ) -> Agent:
     """Build agent ``name`` (a key of :data:`AGENTS`) for ``env``, with ``cfg`` overriding its defaults.
+
+    ``precision`` is the networks' matmul precision (:mod:`hyperrl.nets.precision`): ``"fp32"``, ``"bf16"``
+    or ``"bf16-matmul"``.
 
     Example:
         >>> from hyperrl.envs import GyreEnv
@@ -482,6 +487,8 @@ def build_agent(
     dims = env_dims(env)
     actor, critics = build_actor(config, *dims), _make_critics(config, *dims)
     actor, critics = actor.to(device), [c.to(device) for c in critics]
+    for network in (actor, *critics):  # before the loss copies them
+        set_precision(network, precision)
     action_spec = env.action_spec_unbatched.to(device)
 
     # Two critic modules (not one) so that the loss keeps each critic's own initialisation instead of

@@ -205,6 +205,7 @@ class TrainSchema:
     seed: int = 0
     device: str = "auto"
     torch_threads: int | None = 1  # null or 0: torch's default
+    precision: str = "fp32"  # fp32 | bf16 | bf16-matmul (hyperrl.nets.precision; checked by the trainer)
     resume: Any = False  # true | false | auto (checked by the trainer: OmegaConf has no bool-or-str type)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     collector: CollectorConfig = field(default_factory=CollectorConfig)

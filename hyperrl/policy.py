@@ -19,6 +19,7 @@ from tensordict.nn import TensorDictModule
 
 from hyperrl.agents import AGENTS, AgentConfig, build_actor, build_agent
 from hyperrl.envs import make_env
+from hyperrl.nets.precision import set_precision
 
 __all__ = ["POLICY_FILE", "POLICY_FORMAT", "policy_record", "save_policy", "load_policy", "read_policy_record"]
 
@@ -69,7 +70,7 @@ def _from_checkpoint(checkpoint_path: Path) -> dict[str, Any]:
     agent_cfg = dict(config["agent"])
     name = agent_cfg.pop("name")
     env = make_env(config["env"], batch_size=1, seed=0)
-    agent = build_agent(name, env, agent_cfg, device="cpu")
+    agent = build_agent(name, env, agent_cfg, device="cpu", precision=config.get("precision", "fp32"))
     agent.loss.load_state_dict(checkpoint["loss"])
     dims = (env.obs_dim, env.params_dim, env.action_dim)
     return policy_record(
@@ -80,6 +81,7 @@ def _from_checkpoint(checkpoint_path: Path) -> dict[str, Any]:
         config["env"],
         seed=config.get("seed"),
         episodes=checkpoint["progress"]["episodes"],
+        precision=config.get("precision", "fp32"),
     )
 
 
@@ -133,6 +135,7 @@ def load_policy(path: str | Path, device: torch.device | str = "cpu") -> TensorD
     dims = record["dims"]
     actor = build_actor(config, dims["observation"], dims["params"], dims["action"])
     actor.load_state_dict(record["state_dict"])
+    set_precision(actor, record.get("precision", "fp32"))  # files written before the key ran in float32
     actor = actor.to(device).eval()
     actor.record = {k: v for k, v in record.items() if k != "state_dict"}
     return actor

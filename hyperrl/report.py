@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 from tqdm.auto import tqdm
 
@@ -80,6 +80,8 @@ AGENT_ORDER = [
     "hyperl_ref_lr",
     "sac",
     "hyperl_sac",
+    "hyperl_bf16",
+    "hyperl_sac_bf16",
 ]
 REFERENCE_AGENT = "hyperl"
 PAPER_EPISODES = 2000
@@ -124,6 +126,8 @@ COMPARISONS = [
     ("hyperl_sac", "sac", "does the hypernetwork help SAC?"),
     ("hyperl_sac", "hyperl", "SAC or TD3 for the hypernetwork?"),
     ("sac", "td3", "SAC or TD3 for the MLP?"),
+    ("hyperl_bf16", "hyperl", "does HypeRL-TD3 learn as well with bf16 matmuls?"),
+    ("hyperl_sac_bf16", "hyperl_sac", "does HypeRL-SAC learn as well with bf16 matmuls?"),
 ]
 COMPARISON_COLUMNS = [
     "env",
@@ -223,6 +227,12 @@ def _float(value: object) -> float:
         return math.nan
 
 
+def _agent_label(cfg: DictConfig) -> str:
+    """The agent's name, with the precision appended where it is not float32 (``hyperl_bf16``)."""
+    precision = str(cfg.get("precision", "fp32"))
+    return str(cfg.agent.name) + ("" if precision == "fp32" else f"_{precision}")
+
+
 def _read_run(folder: Path) -> Run | None:
     metrics, config, summary_path = folder / "metrics.csv", folder / "config.yaml", folder / "summary.json"
     if not (metrics.exists() and config.exists()):
@@ -257,7 +267,7 @@ def _read_run(folder: Path) -> Run | None:
     return Run(
         path=folder,
         env=str(cfg.env.name),
-        agent=str(cfg.agent.name),
+        agent=_agent_label(cfg),
         protocol=str(cfg.protocol.name),
         seed=int(cfg.seed),
         warmup_episodes=int(cfg.protocol.warmup_episodes),

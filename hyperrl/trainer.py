@@ -34,6 +34,7 @@ from hyperrl.dynamics._checks import resolve_device
 from hyperrl.envs import SYSTEMS, ParametricEnv
 from hyperrl.envs import make_env as _make_env
 from hyperrl.evaluation import episode_sums, eval_seed, evaluate
+from hyperrl.nets.precision import check_precision, precision_scope
 from hyperrl.policy import POLICY_FILE, policy_record, save_policy
 
 __all__ = [
@@ -443,6 +444,8 @@ def _same_run(previous: dict[str, Any], current: dict[str, Any]) -> bool:
     """
     if previous.get("seed") != current.get("seed"):
         return False
+    if previous.get("precision", "fp32") != current.get("precision", "fp32"):
+        return False
     for section in ("env", "agent", "protocol"):
         old, new = previous.get(section) or {}, current.get(section) or {}
         if any(old[k] != new[k] for k in old.keys() & new.keys()) or old.get("name") != new.get("name"):
@@ -488,6 +491,10 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path, check_only: 
     wandb_mode = config.get("logger", {}).get("wandb", {}).get("mode", "offline")
     if wandb_mode not in WANDB_MODES:
         raise ConfigError(f"logger.wandb.mode must be offline, online or disabled, got {wandb_mode!r}")
+    try:
+        precision = check_precision(config.get("precision", "fp32"))
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
     seed = int(config.get("seed", 0))
     eval_env_seed = eval_seed(seed)
     checkpoint_path = run_dir / CHECKPOINT
@@ -513,7 +520,7 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path, check_only: 
             device=device,
             max_steps=protocol.max_steps,
         )
-        agent = build_agent(agent_name, env, agent_cfg, device=device)
+        agent = build_agent(agent_name, env, agent_cfg, device=device, precision=precision)
     except ValueError as err:
         raise ConfigError(str(err)) from None
     protocol.validate(episode_steps=env.max_steps, policy_delay=int(agent.config.policy_delay))
@@ -609,9 +616,10 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path, check_only: 
             if progress.iteration > warmup_iterations and len(buffer) >= protocol.batch_size:
                 for _ in range(protocol.updates_per_episode * n_new):
                     progress.updates += 1
-                    c, a = _update(
-                        agent, optimizers, buffer.sample(), progress.updates % agent.config.policy_delay == 0
-                    )
+                    with precision_scope(precision, device.type):
+                        c, a = _update(
+                            agent, optimizers, buffer.sample(), progress.updates % agent.config.policy_delay == 0
+                        )
                     critic_losses.append(c)
                     if a is not None:
                         actor_losses.append(a)
@@ -671,6 +679,7 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path, check_only: 
                         config["env"],
                         seed=seed,
                         episodes=progress.episodes,
+                        precision=precision,
                     ),
                     run_dir / POLICY_FILE,
                 )

@@ -19,6 +19,8 @@ import torch
 from tensordict.nn import NormalParamExtractor
 from torch import nn
 
+from hyperrl.nets.precision import PrecisionMixin
+
 __all__ = ["ResBlock", "HyperEmbedding", "HyperMainNet", "HyperActor", "HyperGaussianActor", "HyperCritic"]
 
 PAPER_EMBEDDING = (256, 512, 1024)
@@ -76,7 +78,7 @@ class _LayerHeads(nn.Module):
         return W, self.bias(e), self.gain(e)
 
 
-class HyperMainNet(nn.Module):
+class HyperMainNet(PrecisionMixin, nn.Module):
     """A hypernetwork of ``context`` and the gated two-layer main network it parametrises.
 
     Args:
@@ -119,14 +121,15 @@ class HyperMainNet(nn.Module):
 
     def forward(self, context: torch.Tensor, main_input: torch.Tensor) -> torch.Tensor:
         batch = context.shape[:-1]
-        context = context.reshape(-1, context.shape[-1])
+        out = self._compute(self._main, context.reshape(-1, context.shape[-1]), main_input)
+        return out.reshape(*batch, out.shape[-1])
+
+    def _main(self, context: torch.Tensor, main_input: torch.Tensor) -> torch.Tensor:
         v = main_input.reshape(-1, 1, main_input.shape[-1])
         p = self.generate(context)
         x = torch.relu((1 + p["g1"]) * torch.bmm(v, p["W1"]).squeeze(1) + p["b1"])
         out = (1 + p["g2"]) * torch.bmm(x.unsqueeze(1), p["W2"]).squeeze(1) + p["b2"]
-        if self.output_activation == "tanh":
-            out = torch.tanh(out)
-        return out.reshape(*batch, out.shape[-1])
+        return torch.tanh(out) if self.output_activation == "tanh" else out
 
 
 class HyperActor(HyperMainNet):

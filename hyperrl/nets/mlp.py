@@ -8,6 +8,8 @@ import torch
 from tensordict.nn import NormalParamExtractor
 from torch import nn
 
+from hyperrl.nets.precision import PrecisionMixin
+
 __all__ = ["MLPActor", "MLPGaussianActor", "MLPCritic"]
 
 
@@ -20,7 +22,7 @@ def _mlp(n_in: int, hidden: Sequence[int], n_out: int) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
-class MLPActor(nn.Module):
+class MLPActor(PrecisionMixin, nn.Module):
     """``u = tanh(MLP(concat(inputs)))``; the inputs are whatever keys the agent feeds (obs, params).
 
     Example:
@@ -35,10 +37,10 @@ class MLPActor(nn.Module):
         self.net = _mlp(in_dim, hidden, action_dim)
 
     def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(self.net(torch.cat(inputs, dim=-1)))
+        return torch.tanh(self._compute(self.net, torch.cat(inputs, dim=-1)))
 
 
-class MLPGaussianActor(nn.Module):
+class MLPGaussianActor(PrecisionMixin, nn.Module):
     """``(loc, scale)`` of SAC's Gaussian policy: ``MLP(concat(inputs))`` of width ``2 x action_dim``, split by
     :class:`~tensordict.nn.NormalParamExtractor` (biased softplus scale).
 
@@ -56,10 +58,10 @@ class MLPGaussianActor(nn.Module):
         self.extract_normal = NormalParamExtractor()
 
     def forward(self, *inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        return self.extract_normal(self.net(torch.cat(inputs, dim=-1)))
+        return self.extract_normal(self._compute(self.net, torch.cat(inputs, dim=-1)))
 
 
-class MLPCritic(nn.Module):
+class MLPCritic(PrecisionMixin, nn.Module):
     """``Q = MLP(concat(inputs))``, the last input being the action.
 
     Example:
@@ -74,4 +76,4 @@ class MLPCritic(nn.Module):
         self.net = _mlp(in_dim, hidden, 1)
 
     def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat(inputs, dim=-1))
+        return self._compute(self.net, torch.cat(inputs, dim=-1))
