@@ -18,6 +18,7 @@ against a plain ``mv`` over a matrix of the same size), and, with ``--compile``,
     python benchmarks/collect.py --quick          # smoke run (short episodes, n_envs 1 and 10)
     python benchmarks/collect.py --compile        # + compile_policy rows
     python benchmarks/collect.py --agents td3 --systems ks_param --n-envs 1 --repeats 5 --other-mode
+    python benchmarks/collect.py --agents hyperl --n-envs 1 10 --precisions fp32 bf16 bf16-matmul
 
 The last line is ``collector_efficiency_n1: <x>``: the td3 collector's frames/s at ``n_envs = 1`` over
 the bare loop's, in the trainer's collection mode, the lower of the systems measured.
@@ -42,6 +43,7 @@ from hyperrl.agents import AGENTS, build_agent
 from hyperrl.cli import OneLineArgumentParser
 from hyperrl.envs import make_env
 from hyperrl.envs.base import ParametricEnv
+from hyperrl.nets.precision import PRECISIONS
 from hyperrl.trainer import make_collector, reset_if_mid_episode
 
 CONF = Path(__file__).resolve().parents[1] / "conf" / "env"
@@ -181,6 +183,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         action="store_true",
         help="also time the collection mode that conf/config.yaml does not pick (collector.reset_at_each_iter)",
     )
+    parser.add_argument(
+        "--precisions",
+        nargs="+",
+        choices=PRECISIONS,
+        default=["fp32"],
+        help="the networks' precision (hyperrl.nets.precision); each one a collector of its own, labelled agent[p]",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true", help="smoke run: 50-step episodes, n_envs 1 and 10")
     args = parser.parse_args(argv)
@@ -225,16 +234,16 @@ def main(argv: list[str] | None = None) -> int:
             items, collectors = [bare], []
             for agent_name in args.agents:
                 mode = TRAINER_RESET_AT_EACH_ITER
-                variants = [("", mode, {})]
+                variants = [("" if p == "fp32" else f"[{p}]", mode, {}, p) for p in args.precisions]
                 if args.compile:
-                    variants.append((" compile_policy", mode, {"compile_policy": True}))
+                    variants.append((" compile_policy", mode, {"compile_policy": True}, "fp32"))
                 if args.other_mode:
                     # Without reset_at_each_iter, the collector's own reset of the envs that end at the last
                     # frame starts the next collection: a KS collection burns in once instead of twice.
-                    variants.append((f" reset_at_each_iter={not mode}", not mode, {}))
-                for label, reset_at_each_iter, options in variants:
+                    variants.append((f" reset_at_each_iter={not mode}", not mode, {}, "fp32"))
+                for label, reset_at_each_iter, options, precision in variants:
                     env = new_env(system, n_envs, args.max_steps, device, args.seed)
-                    agent = build_agent(agent_name, env, device=device)
+                    agent = build_agent(agent_name, env, device=device, precision=precision)
                     collector, run = collector_run(env, agent.exploration_policy, reset_at_each_iter, **options)
                     start = time.perf_counter()
                     run()  # warm-up: first reset, lazy buffers, compilation

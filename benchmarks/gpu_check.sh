@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # The GPU check, ready to run on one GPU in under 8 minutes:
 #   1. the tests marked `cuda` (tests/test_cuda.py: envs, agents, a smoke run and its resume on the device);
-#   2. benchmarks/envs.py and benchmarks/updates.py on the device;
-#   3. a 20-episode slice of protocol=paper (5 warm-up episodes) for hyperl and td3 on ks_param and
-#      gyre_param (the four slices run side by side), then benchmarks/paper_projection.py: frames/s,
+#   2. benchmarks/envs.py, benchmarks/updates.py and its --precision comparison on the device;
+#   3. a 20-episode slice of protocol=paper (5 warm-up episodes) for hyperl, td3 and hyperl in bf16 on ks_param
+#      and gyre_param (the six slices run side by side), then benchmarks/paper_projection.py: frames/s,
 #      updates/s and the projected wall time of the full paper protocol (4 tasks x 5 agents x 5 seeds).
 #
 #   benchmarks/gpu_check.sh                      # on cuda
@@ -67,6 +67,10 @@ grep -E "^\| (ks|gyre) |^speedup_vs_reference" "$out/envs.log"
 stamp "benchmarks/updates.py"
 timeout $(( 240 * scale )) python benchmarks/updates.py --device "$device" --agents hyperl td3 "${update_args[@]}" >"$out/updates.log" 2>&1
 grep -E "^\| (hyperl|td3) \| (ks|gyre) \| [0-9]|ratio_vs_plain_torch:" "$out/updates.log"
+stamp "benchmarks/updates.py --precision"
+timeout $(( 300 * scale )) python benchmarks/updates.py --device "$device" --agents hyperl td3 --precision \
+  "${update_args[@]}" >"$out/precision.log" 2>&1
+grep -E "^\| (hyperl|td3) \| (ks|gyre) \| (paper|quick|default) |bf16_speedup_hyperl:" "$out/precision.log"
 
 # ---- 3. slices of the paper protocol
 common=(protocol=paper "device=$device" logger.wandb.mode=disabled logger.progress=false)
@@ -78,15 +82,18 @@ else
 fi
 stamp "20-episode slices of protocol=paper (tiny: 4 episodes of 20 steps)"
 pids=()
+# hyperl also in bf16 (hyperrl.nets.precision): the mode every GPU user switches on first.
 for env in ks_param gyre_param; do
-  for agent in hyperl td3; do
-    extra=()
+  for agent in hyperl td3 hyperl:bf16; do
+    precision="${agent#*:}"; [[ $precision == "$agent" ]] && precision=fp32
+    agent="${agent%%:*}"
+    extra=("precision=$precision")
     [[ $tiny == 1 && $agent == hyperl ]] && extra+=("agent.embedding=[16,16,16]")
     [[ $tiny == 1 && $env == ks_param ]] && extra+=(env.burn_in=1.0)
-    dir="$out/slices/$env/$agent"
+    dir="$out/slices/$env/${agent}_$precision"
     # On a GPU the four run side by side (16 cores; each slice is bound by kernel launches on its own core).
     timeout $(( 420 * scale )) python train.py "${common[@]}" "env=$env" "agent=$agent" "${extra[@]}" "hydra.run.dir=$dir" \
-      >"$out/slice_${env}_${agent}.log" 2>&1 &
+      >"$out/slice_${env}_${agent}_$precision.log" 2>&1 &
     if [[ $tiny == 1 ]]; then  # one at a time on a CPU
       wait $! || { echo "error: gpu_check.sh: slice $env/$agent failed (see $out)" >&2; exit 1; }
     else

@@ -7,7 +7,8 @@ takes the seconds per warm-up episode (random actions, no updates) and per train
 paper protocol (``conf/protocol/paper.yaml``: 100 warm-up and 1900 training episodes) and the whole
 study of 4 tasks x 5 agents x 5 seeds. ``ks`` and ``gyre`` are projected with the timings of
 ``ks_param`` and ``gyre_param`` (same envs and networks); agents not measured take the timings of
-``td3`` (the MLP baselines are td3's networks) unless they are hypernetwork agents (``hyperl``'s).
+``td3`` (the MLP baselines are td3's networks) unless they are hypernetwork agents (``hyperl``'s). Slices in
+another precision than fp32 (the ``precision`` key) are projected on their own: one line per precision.
 
     python benchmarks/paper_projection.py RUN_DIR [RUN_DIR ...]
 """
@@ -43,6 +44,7 @@ def slice_timings(run_dir: Path) -> dict[str, float | str]:
     return {
         "env": config.env.name,
         "agent": config.agent.name,
+        "precision": config.get("precision", "fp32"),
         "warm_episode_s": warm_seconds / len(warm),
         "train_episode_s": train_seconds / len(train),
         "frames_per_s": frames / float(rows[-1]["seconds"]),
@@ -62,33 +64,39 @@ def main(argv: list[str] | None = None) -> int:
     train_episodes = paper.total_episodes - paper.warmup_episodes
     measured = {}
     print(
-        "| env | agent | warm-up s/episode | training s/episode | frames/s | updates/s (with collection) "
+        "| env | agent | precision | warm-up s/episode | training s/episode | frames/s | updates/s (with collection) "
         "| projected paper run |"
     )
-    print("| --- | --- | ---: | ---: | ---: | ---: | ---: |")
+    print("| --- | --- | --- | ---: | ---: | ---: | ---: | ---: |")
     for run in args.runs:
         t = slice_timings(run)
         run_s = paper.warmup_episodes * t["warm_episode_s"] + train_episodes * t["train_episode_s"]
-        measured[t["env"], t["agent"]] = run_s
+        measured[t["env"], t["agent"], t["precision"]] = run_s
         print(
-            f"| {t['env']} | {t['agent']} | {t['warm_episode_s']:.2f} | {t['train_episode_s']:.2f} "
+            f"| {t['env']} | {t['agent']} | {t['precision']} | {t['warm_episode_s']:.2f} | {t['train_episode_s']:.2f} "
             f"| {t['frames_per_s']:,.0f} | {t['updates_per_s_with_collection']:,.0f} | {run_s / 3600:.2f} h |"
         )
         print(f"frames_per_s[{t['env']},{t['agent']}]: {t['frames_per_s']:.0f}")
         print(f"updates_per_s[{t['env']},{t['agent']}]: {t['updates_per_s_with_collection']:.1f}")
-    total, gaps = 0.0, []
-    for task, measured_env in TASKS.items():
-        for agent, like in PAPER_AGENTS.items():
-            key = (measured_env, agent) if (measured_env, agent) in measured else (measured_env, like)
-            if key not in measured:
-                gaps.append(f"{task}/{agent}")
-                continue
-            total += SEEDS * measured[key]
-    print(f"\nfull paper protocol ({len(TASKS)} tasks x {len(PAPER_AGENTS)} agents x {SEEDS} seeds, one at a time):")
-    if gaps:
-        print(f"projected_paper_protocol_hours: n/a (no slice for {', '.join(gaps)})")
-        return 0
-    print(f"projected_paper_protocol_hours: {total / 3600:.1f}")
+    for precision in sorted({key[2] for key in measured}):
+        total, gaps = 0.0, []
+        for task, measured_env in TASKS.items():
+            for agent, like in PAPER_AGENTS.items():
+                key = (measured_env, agent, precision)
+                key = key if key in measured else (measured_env, like, precision)
+                if key not in measured:
+                    gaps.append(f"{task}/{agent}")
+                    continue
+                total += SEEDS * measured[key]
+        print(
+            f"\nfull paper protocol in {precision} ({len(TASKS)} tasks x {len(PAPER_AGENTS)} agents x {SEEDS} seeds, "
+            "one at a time):"
+        )
+        suffix = "" if precision == "fp32" else f"_{precision}"
+        if gaps:
+            print(f"projected_paper_protocol_hours{suffix}: n/a (no slice for {', '.join(gaps)})")
+        else:
+            print(f"projected_paper_protocol_hours{suffix}: {total / 3600:.1f}")
     return 0
 
 

@@ -43,9 +43,16 @@ variant and TorchRL's own loss path compute the same losses. At start-up the che
     python benchmarks/updates.py --check              # equivalence check only
     python benchmarks/updates.py --compile --profile  # also torch.compile and the profiler
     python benchmarks/updates.py --agents hyperl td3 --no-settings --adam fused --malloc-tune
+    python benchmarks/updates.py --precision --threads 1 # fp32 vs bf16 vs bf16-matmul (hyperrl.nets.precision)
 
 The last line is ``ratio_vs_plain_torch: <x>``: ``hyperl``'s hyperrl/plain ratio, the minimum over the
 systems measured.
+
+``--precision`` times instead the project's update in each precision of :mod:`hyperrl.nets.precision`
+(``hyperl`` at the paper's and the quick protocol's widths, ``td3`` at its own), alternating windows in one
+run, next to a dense matmul in float32 and bfloat16 and the CPU's bf16 instruction sets; its last line is
+``bf16_speedup_hyperl: <x>``: the best bf16 mode's updates/s over fp32's for ``hyperl`` at the paper's
+widths, the lower of the systems measured.
 """
 
 from __future__ import annotations
@@ -76,6 +83,7 @@ from hyperrl.agents import AGENTS, Agent, Optimizers, build_agent  # noqa: E402
 from hyperrl.envs import GyreEnv, KSEnv  # noqa: E402
 from hyperrl.envs.base import ParametricEnv  # noqa: E402
 from hyperrl.nets.hyper import PAPER_EMBEDDING, HyperMainNet  # noqa: E402
+from hyperrl.nets.precision import PRECISIONS, precision_scope  # noqa: E402
 from hyperrl.trainer import BUFFER_KEYS, _update  # noqa: E402
 
 SYSTEMS = ("gyre", "ks")
@@ -150,10 +158,17 @@ def agent_overrides(name: str, args: argparse.Namespace, **extra: Any) -> dict[s
     return overrides
 
 
-def new_agent(name: str, env: ParametricEnv, args: argparse.Namespace, device: torch.device, **extra: Any) -> Agent:
+def new_agent(
+    name: str,
+    env: ParametricEnv,
+    args: argparse.Namespace,
+    device: torch.device,
+    precision: str = "fp32",
+    **extra: Any,
+) -> Agent:
     """``build_agent(name, env, overrides)`` with the global seed reset, so every copy starts alike."""
     torch.manual_seed(args.seed)
-    return build_agent(name, env, agent_overrides(name, args, **extra), device=device)
+    return build_agent(name, env, agent_overrides(name, args, **extra), device=device, precision=precision)
 
 
 def hyperrl_cycle(
@@ -592,6 +607,109 @@ def compile_candidates(
     return cands
 
 
+# ---------------------------------------------------------------------------- precision
+QUICK_EMBEDDING = [64, 64, 64]  # conf/protocol/quick.yaml
+
+
+def bf16_instruction_sets() -> str:
+    """The CPU's bfloat16 matrix instruction sets (``/proc/cpuinfo`` flags), or what the GPU is."""
+    try:
+        flags = set(Path("/proc/cpuinfo").read_text().split())
+    except OSError:
+        return "cpu flags n/a"
+    found = sorted(f for f in flags if f.startswith("amx") or f in ("avx512_bf16", "avx512bf16"))
+    return ", ".join(found) if found else "none (no amx_bf16, no avx512_bf16: bf16 matmuls are emulated)"
+
+
+def matmul_rates(device: torch.device, n: int, seconds: float) -> dict[str, float]:
+    """GFLOP/s of an ``n x n`` matmul: float32, bfloat16 tensors, and float32 under ``"medium"`` precision."""
+    a, b = torch.randn(n, n, device=device), torch.randn(n, n, device=device)
+    cases = {
+        "fp32": (a, b, "fp32"),
+        "bf16 tensors": (a.bfloat16(), b.bfloat16(), "fp32"),
+        "fp32, matmul precision medium": (a, b, "bf16-matmul"),
+    }
+    rates = {}
+    for label, (x, y, mode) in cases.items():
+        with precision_scope(mode, device.type):
+            x @ y
+            sync(device)
+            k, start = 0, time.perf_counter()
+            while (elapsed := time.perf_counter() - start) < seconds or k == 0:
+                x @ y
+                sync(device)
+                k += 1
+        rates[label] = 2.0 * n**3 * k / elapsed / 1e9
+    return rates
+
+
+def precision_candidates(
+    name: str, env: ParametricEnv, batch: TensorDictBase, args: argparse.Namespace, device: torch.device
+) -> list[Candidate]:
+    """One candidate per precision: a fresh agent built in it, its updates inside :func:`precision_scope`."""
+    cands = []
+    for precision in PRECISIONS:
+        agent = new_agent(name, env, args, device, precision=precision)
+        cands.append(
+            Candidate(
+                precision,
+                hyperrl_cycle(agent, agent.optimizers(), batch),
+                int(agent.config.policy_delay),
+                context=lambda p=precision: precision_scope(p, device.type),
+            )
+        )
+    return cands
+
+
+def precision_comparison(
+    args: argparse.Namespace, envs: dict[str, ParametricEnv], batches: dict[str, TensorDictBase], device: torch.device
+) -> int:
+    """``--precision``: updates/s of each precision, alternating windows; prints ``bf16_speedup_hyperl``."""
+    print(f"\nbf16 instruction sets: {bf16_instruction_sets()}")
+    for label, rate in matmul_rates(device, 2048, seconds=1.0).items():
+        print(f"  2048 x 2048 matmul, {label}: {rate:.1f} GFLOP/s")
+    # --quick (gpu_check.sh --tiny): the quick widths only, a smoke test of the comparison.
+    widths = {"quick": QUICK_EMBEDDING} if args.quick else {"paper": list(PAPER_EMBEDDING), "quick": QUICK_EMBEDDING}
+    rows, speedups = [], []
+    for s in args.systems:
+        for a in [a for a in args.agents if a in (RATIO_AGENT, "td3")]:
+            for width, embedding in widths.items() if AGENTS[a].arch == "hyper" else [("default", None)]:
+                run_args = argparse.Namespace(**{**vars(args), "embedding": embedding or args.embedding})
+                cands = precision_candidates(a, envs[s], batches[s], run_args, device)
+                warm_up(cands, args.warmup, device)
+                time_interleaved(cands, args.seconds, args.repeats, device)
+                fp32 = cands[0]
+                ratios = {c.label: paired_ratio(c, fp32) for c in cands[1:]}
+                rows.append((a, s, width, cands, ratios))
+                print(
+                    f"  {a:8s} {s:5s} {width:7s} "
+                    + "  ".join(f"{c.label} {c.median:.3g}/s" for c in cands)
+                    + "  "
+                    + "  ".join(f"{k}/fp32 {v:.2f}" for k, v in ratios.items())
+                    + f"  ({_load()})",
+                    flush=True,
+                )
+                if a == RATIO_AGENT and width == "paper":
+                    speedups.append(max(ratios.values()))
+    print("\n## updates per second by precision (median of alternating windows; ratios: median of paired windows)\n")
+    ratio_columns = " | ".join(f"{p}/fp32" for p in PRECISIONS[1:])
+    print("| agent | system | widths | " + " | ".join(PRECISIONS) + " | " + ratio_columns + " |")
+    print("| --- | --- | --- |" + " ---: |" * (2 * len(PRECISIONS) - 1))
+    for a, s, width, cands, ratios in rows:
+        print(
+            f"| {a} | {s} | {width} | "
+            + " | ".join(f"{c.median:.3g}" for c in cands)
+            + " | "
+            + " | ".join(f"{r:.2f}" for r in ratios.values())
+            + " |"
+        )
+    if speedups:
+        print(f"\nbf16_speedup_hyperl: {min(speedups):.2f}")
+    else:
+        print(f"\nbf16_speedup_hyperl: n/a (it is measured on {RATIO_AGENT} at the paper's widths, without --quick)")
+    return 0
+
+
 # ---------------------------------------------------------------------------- main
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -645,6 +763,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="mallopt: keep freed large blocks (glibc) instead of mmap/munmap per temporary",
     )
     parser.add_argument("--peak-sizes", type=int, nargs="+", default=[1024, 2048])
+    parser.add_argument(
+        "--precision", action="store_true", help="time each precision (fp32, bf16, bf16-matmul) instead of plain torch"
+    )
     args = parser.parse_args(argv)
     if args.embedding is None:
         args.embedding = [64, 64, 64] if args.quick else list(PAPER_EMBEDDING)
@@ -710,6 +831,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"check: {'passed' if not failures else f'FAILED ({failures})'} [{time.perf_counter() - wall:.0f} s]")
         if args.check:
             return int(failures > 0)
+    if args.precision:
+        return precision_comparison(args, envs, batches, device) or int(failures > 0)
 
     # ---- matmul peak
     peaks = matmul_peak(device, args.peak_sizes, seconds=1.0)

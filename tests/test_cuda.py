@@ -84,9 +84,13 @@ def _rows(path: Path) -> list[dict[str, str]]:
         return [{k: v for k, v in row.items() if k != "seconds"} for row in csv.DictReader(fh)]
 
 
-@pytest.mark.parametrize("env", ["gyre_param", "ks_param"])
-def test_smoke_run_and_resume_on_the_device(tmp_path, env):
-    overrides = [f"env={env}", "agent=hyperl", f"device={DEVICE}"] + (["env.burn_in=5.0"] if env == "ks_param" else [])
+@pytest.mark.parametrize(
+    ("env", "precision"),
+    [("gyre_param", "fp32"), ("ks_param", "fp32"), ("gyre_param", "bf16"), ("gyre_param", "bf16-matmul")],
+)
+def test_smoke_run_and_resume_on_the_device(tmp_path, env, precision):
+    overrides = [f"env={env}", "agent=hyperl", f"device={DEVICE}", f"precision={precision}"]
+    overrides += ["env.burn_in=5.0"] if env == "ks_param" else []
     trainer.train(make_cfg(*overrides), tmp_path / "full")
     reference = _rows(tmp_path / "full" / "metrics.csv")
     assert len(reference) == 6 and all(math.isfinite(float(r["return"])) for r in reference)
