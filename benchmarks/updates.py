@@ -44,6 +44,7 @@ variant and TorchRL's own loss path compute the same losses. At start-up the che
     python benchmarks/updates.py --compile --profile  # also torch.compile and the profiler
     python benchmarks/updates.py --agents hyperl td3 --no-settings --adam fused --malloc-tune
     python benchmarks/updates.py --precision --threads 1 # fp32 vs bf16 vs bf16-matmul (hyperrl.nets.precision)
+    python benchmarks/updates.py --precision --profile --agents hyperl --systems gyre  # + where the time goes
 
 The last line is ``ratio_vs_plain_torch: <x>``: ``hyperl``'s hyperrl/plain ratio, the minimum over the
 systems measured.
@@ -661,6 +662,22 @@ def precision_candidates(
     return cands
 
 
+def profile_precisions(cands: Sequence[Candidate], title: str, device: torch.device) -> None:
+    """``--precision --profile``: one cycle of each precision under ``torch.profiler``, top operators by self time."""
+    from torch.profiler import ProfilerActivity, profile
+
+    activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if device.type == "cuda" else [])
+    for c in cands:
+        with c.context(), profile(activities=activities, record_shapes=True) as prof:
+            c.cycle()
+            sync(device)
+        print(f"\ntorch.profiler, {title}, {c.label}, one cycle, top 8 by self CPU time (input dtypes in the shapes):")
+        table = prof.key_averages(group_by_input_shape=True).table(
+            sort_by="self_cpu_time_total", row_limit=8, max_name_column_width=28, max_shapes_column_width=60
+        )
+        print(table)
+
+
 def precision_comparison(
     args: argparse.Namespace, envs: dict[str, ParametricEnv], batches: dict[str, TensorDictBase], device: torch.device
 ) -> int:
@@ -691,6 +708,8 @@ def precision_comparison(
                 )
                 if a == RATIO_AGENT and width == "paper":
                     speedups.append(max(ratios.values()))
+                if args.profile and a == RATIO_AGENT:
+                    profile_precisions(cands, f"{a} / {s} / {width} widths", device)
     print("\n## updates per second by precision (median of alternating windows; ratios: median of paired windows)\n")
     ratio_columns = " | ".join(f"{p}/fp32" for p in PRECISIONS[1:])
     print("| agent | system | widths | " + " | ".join(PRECISIONS) + " | " + ratio_columns + " |")
