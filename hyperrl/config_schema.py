@@ -1,10 +1,11 @@
 """Hydra structured-config schemas of ``conf/``: the contract that the yaml files fill with readable defaults.
 
 The schemas are built from the library's own dataclasses and signatures, so that they follow them:
-:class:`~hyperrl.agents.AgentConfig` (plus the agent's ``name``), :class:`~hyperrl.trainer.Protocol`, one
+:class:`~hyperrl.agents.AgentConfig` (plus the agent's ``name``), :class:`~hyperrl.protocol.Protocol`, one
 per env system of :data:`~hyperrl.envs.SYSTEMS` (the constructor's keyword arguments, minus the ones the
 trainer sets), and the logger (:class:`LoggerConfig`). Importing this module registers them in Hydra's
-``ConfigStore`` (importing :mod:`hyperrl.trainer` does too); ``conf/config.yaml`` names :data:`TRAIN_SCHEMA`
+``ConfigStore``: whatever composes ``conf/config.yaml`` imports it first (``train.py``, ``tests/smoke_config.py``,
+the notebooks; the library itself never does, so nothing imports back); ``conf/config.yaml`` names :data:`TRAIN_SCHEMA`
 first in its defaults list and every ``conf/env/*.yaml`` names its system's schema (``schema_gyre``,
 ``schema_ks``), so Hydra itself rejects a wrong type or an unknown key at composition, before any work.
 
@@ -41,7 +42,7 @@ from omegaconf.errors import ConfigKeyError, OmegaConfBaseException, ValidationE
 
 from hyperrl.agents import AgentConfig
 from hyperrl.envs import SYSTEMS
-from hyperrl.trainer import Protocol
+from hyperrl.protocol import Protocol
 
 __all__ = [
     "TRAIN_SCHEMA",
@@ -173,7 +174,7 @@ ENV_SCHEMAS: dict[str, type] = {system: env_schema(system, cls) for system, cls 
 
 @dataclass
 class WandbConfig:
-    """Weights & Biases through TorchRL's ``WandbLogger`` (:class:`hyperrl.trainer.WandbRun`)."""
+    """Weights & Biases through TorchRL's ``WandbLogger`` (:class:`hyperrl.loggers.WandbRun`)."""
 
     mode: str = "offline"  # offline | online | disabled
     project: str = "hyperrl"
@@ -189,7 +190,7 @@ class LoggerConfig:
 
 @dataclass
 class CollectorConfig:
-    """How the training ``Collector`` runs (:func:`hyperrl.trainer.make_collector`)."""
+    """How the training ``Collector`` runs (:func:`hyperrl.collection.make_collector`)."""
 
     # The default is what runs made before the option did; conf/config.yaml sets false (benchmarks/collect.py).
     reset_at_each_iter: bool = True

@@ -25,6 +25,7 @@ from pathlib import Path
 import torch
 
 import hyperrl.evaluation
+import hyperrl.persistence as persistence
 import hyperrl.trainer as trainer
 from hyperrl.envs import GyreEnv, KSEnv
 
@@ -82,7 +83,7 @@ def adam_step(self, *args, **kwargs):
     return real_adam_step(self, *args, **kwargs)
 
 
-real_append = trainer.MetricsCSV.append
+real_append = persistence.MetricsCSV.append
 
 
 def append(self, rows):
@@ -115,7 +116,7 @@ def replace(src, dst, *args, **kwargs):
     if str(src).endswith(".tmp") and event("replace"):
         die()
     real_replace(src, dst, *args, **kwargs)
-    if Path(dst).name == trainer.CHECKPOINT:
+    if Path(dst).name == persistence.CHECKPOINT:
         state["checkpoints"] += 1
 
 
@@ -125,7 +126,7 @@ if __name__ == "__main__":
     trainer.evaluate = evaluate
     hyperrl.evaluation.evaluate = evaluate
     torch.optim.Adam.step = adam_step
-    trainer.MetricsCSV.append = append
+    persistence.MetricsCSV.append = append
     torch.save = save
     os.replace = replace
     sys.argv = [str(ROOT / "train.py"), *sys.argv[1:]]

@@ -11,6 +11,8 @@ import pytest
 import torch
 from smoke_config import make_cfg
 
+import hyperrl.collection as collection
+import hyperrl.persistence as persistence
 import hyperrl.trainer as trainer
 
 
@@ -29,7 +31,7 @@ class Interrupted(Exception):
 @contextmanager
 def killed_after_checkpoints(n: int) -> Iterator[None]:
     """Run the body (a ``train`` call) and interrupt it right after its ``n``-th checkpoint write."""
-    real_save, saves = trainer._atomic_save, {"n": 0}
+    real_save, saves = persistence.atomic_save, {"n": 0}
 
     def save_then_die(obj, path):
         real_save(obj, path)
@@ -37,12 +39,12 @@ def killed_after_checkpoints(n: int) -> Iterator[None]:
         if saves["n"] == n:
             raise Interrupted
 
-    trainer._atomic_save = save_then_die
+    persistence.atomic_save = save_then_die
     try:
         with pytest.raises(Interrupted):
             yield
     finally:
-        trainer._atomic_save = real_save
+        persistence.atomic_save = real_save
 
 
 def assert_resume_matches_uninterrupted(tmp_path: Path, *overrides: str) -> list[dict[str, str]]:
@@ -70,13 +72,13 @@ def test_resume_after_checkpoint_matches_uninterrupted(tmp_path, env, reset_at_e
 def test_iterations_that_would_start_mid_episode_are_reset_and_resume_exactly(tmp_path, monkeypatch):
     """A wide gyre goal ends episodes early, so some collections end with an env mid-episode."""
     resets = {"n": 0}
-    real_reset = trainer.Collector.reset
+    real_reset = collection.Collector.reset
 
     def counted_reset(self, *args, **kwargs):
         resets["n"] += 1
         return real_reset(self, *args, **kwargs)
 
-    monkeypatch.setattr(trainer.Collector, "reset", counted_reset)
+    monkeypatch.setattr(collection.Collector, "reset", counted_reset)
     rows = assert_resume_matches_uninterrupted(
         tmp_path, "env=gyre_param", "env.goal_tolerance=0.3", "agent=td3", "collector.reset_at_each_iter=false"
     )
@@ -115,7 +117,7 @@ def test_kill_between_metrics_and_checkpoint_loses_nothing(tmp_path, monkeypatch
     trainer.train(cfg, tmp_path / "full")
     reference = read_rows(tmp_path / "full" / "metrics.csv")
 
-    real_append = trainer.MetricsCSV.append
+    real_append = persistence.MetricsCSV.append
     calls = {"n": 0}
 
     def append_then_die(self, rows):
@@ -124,10 +126,10 @@ def test_kill_between_metrics_and_checkpoint_loses_nothing(tmp_path, monkeypatch
         if calls["n"] == 2:  # rows of iteration 2 are on disk, its checkpoint is not
             raise Interrupted
 
-    monkeypatch.setattr(trainer.MetricsCSV, "append", append_then_die)
+    monkeypatch.setattr(persistence.MetricsCSV, "append", append_then_die)
     with pytest.raises(Interrupted):
         trainer.train(cfg, tmp_path / "cut")
-    monkeypatch.setattr(trainer.MetricsCSV, "append", real_append)
+    monkeypatch.setattr(persistence.MetricsCSV, "append", real_append)
     ckpt = torch.load(tmp_path / "cut" / "checkpoint.pt", weights_only=False)
     assert ckpt["progress"]["iteration"] == 1
     trainer.train(make_cfg("agent=td3", "resume=true"), tmp_path / "cut")

@@ -1,0 +1,260 @@
+"""What a training run leaves in its folder, and how it is written so that a kill at any moment loses nothing.
+
+A run folder holds ``config.yaml`` (the resolved config, written first), ``metrics.csv`` (:class:`MetricsCSV`,
+one row per training episode), ``actor.pt`` (:mod:`hyperrl.policy`), ``checkpoint.pt`` (:func:`write_checkpoint`
+and :func:`load_checkpoint`: everything needed to continue exactly, counters in :class:`Progress`) and, once the
+run has finished, ``summary.json`` (:func:`write_summary`). Every file is replaced atomically
+(:func:`atomic_save`) or appended and fsynced, so a killed run resumes from its last checkpoint.
+:func:`same_run` and :func:`finished_summary` decide whether a folder's run is the one a config describes.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import subprocess
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import OmegaConf
+
+from hyperrl.protocol import ConfigError, Protocol
+
+__all__ = [
+    "CHECKPOINT",
+    "CHECKPOINT_KEYS",
+    "CHECKPOINT_VERSION",
+    "CONFIG",
+    "METRICS",
+    "METRIC_COLUMNS",
+    "SUMMARY",
+    "MetricsCSV",
+    "Progress",
+    "atomic_save",
+    "finished_summary",
+    "load_checkpoint",
+    "same_run",
+    "write_checkpoint",
+    "write_config",
+    "write_summary",
+]
+
+METRIC_COLUMNS = [
+    "episode",
+    "frames",
+    "return",
+    "state_cost",
+    "action_cost",
+    "length",
+    "eval_return_mean",
+    "eval_return_std",
+    "critic_loss",
+    "actor_loss",
+    "updates",
+    "seconds",
+]
+CONFIG = "config.yaml"
+CHECKPOINT = "checkpoint.pt"
+# The format of what train() writes to checkpoint.pt, stored in it as "version". Bump it with any change that
+# an older trainer could not resume from. A checkpoint without the key predates the key: the format is 1.
+CHECKPOINT_VERSION = 1
+CHECKPOINT_KEYS = ("config", "loss", "optimizers", "buffer", "rng", "progress")
+METRICS = "metrics.csv"
+SUMMARY = "summary.json"
+
+
+@dataclass
+class Progress:
+    """Counters that a checkpoint carries across a restart."""
+
+    iteration: int = 0
+    episodes: int = 0
+    frames: int = 0
+    updates: int = 0
+    rows: int = 0
+    seconds: float = 0.0
+    evaluations: list[dict[str, float]] = field(default_factory=list)
+    random_return: float | None = None
+    wandb_id: str | None = None
+
+
+# ---------------------------------------------------------------------------- checkpoint.pt
+def atomic_save(obj: Any, path: Path) -> None:
+    """Write to a temporary file, fsync, then rename: a crash leaves the old checkpoint or the new one."""
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as fh:
+        torch.save(obj, fh)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
+def write_checkpoint(
+    path: Path,
+    *,
+    config: dict[str, Any],
+    loss: dict[str, Any],
+    optimizers: Sequence[dict[str, Any]],
+    buffer: dict[str, Any],
+    rng: dict[str, Any],
+    progress: Progress,
+) -> None:
+    """Write ``checkpoint.pt`` (format :data:`CHECKPOINT_VERSION`) atomically: state dicts, RNG states, counters."""
+    atomic_save(
+        {
+            "version": CHECKPOINT_VERSION,
+            "config": config,
+            "loss": loss,
+            "optimizers": list(optimizers),
+            "buffer": buffer,
+            "rng": rng,
+            "progress": asdict(progress),
+        },
+        path,
+    )
+
+
+def load_checkpoint(path: Path, device: torch.device | str = "cpu") -> dict[str, Any]:
+    """Read ``checkpoint.pt``; a damaged one, or one of another format version, is a one-line :class:`ConfigError`.
+
+    Only reads: the run folder is left as it is, so that a good copy can be put back.
+    """
+    remedy = "restore a good copy, or remove the file to start the run over"
+    if path.stat().st_size == 0:
+        raise ConfigError(f"{path} is empty (its write was cut off): {remedy}")
+    try:
+        checkpoint = torch.load(path, map_location=device, weights_only=False)
+    except Exception as err:  # torch.load fails on damaged files with RuntimeError, EOFError, UnpicklingError, ...
+        reason = " ".join(str(err).split()).split(". ")[0][:160]  # torch's first sentence says what failed
+        raise ConfigError(f"{path} is damaged or truncated ({type(err).__name__}: {reason}): {remedy}") from None
+    if not isinstance(checkpoint, dict) or not set(CHECKPOINT_KEYS) <= set(checkpoint):
+        raise ConfigError(f"{path} is not a checkpoint written by hyperrl.trainer.train: {remedy}")
+    version = checkpoint.get("version", 1)
+    if version != CHECKPOINT_VERSION:
+        raise ConfigError(
+            f"{path} is in checkpoint format {version!r}, this trainer reads format {CHECKPOINT_VERSION}: resume it "
+            "with the hyperrl version that wrote it, or remove the file to start the run over"
+        )
+    return checkpoint
+
+
+# ---------------------------------------------------------------------------- metrics.csv
+class MetricsCSV:
+    """``metrics.csv``, one row per training episode, truncated on resume to what the checkpoint saw."""
+
+    def __init__(self, path: Path, keep_rows: int | None) -> None:
+        self.path = path
+        if keep_rows is None or not path.exists():
+            with open(path, "w", newline="") as fh:
+                csv.writer(fh).writerow(METRIC_COLUMNS)
+        else:
+            with open(path, newline="") as fh:
+                lines = fh.readlines()[: keep_rows + 1]
+            with open(path, "w", newline="") as fh:
+                fh.writelines(lines)
+
+    def append(self, rows: list[dict[str, Any]]) -> None:
+        """Append ``rows`` (missing columns stay empty) and fsync: on disk before the checkpoint that counts them."""
+        with open(self.path, "a", newline="") as fh:
+            writer = csv.DictWriter(fh, METRIC_COLUMNS)
+            for row in rows:
+                writer.writerow({k: _fmt(row.get(k)) for k in METRIC_COLUMNS})
+            fh.flush()
+            os.fsync(fh.fileno())
+
+
+def _fmt(value: Any) -> Any:
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return f"{value:.6g}" if math.isfinite(value) else str(value)
+    return value
+
+
+# ---------------------------------------------------------------------------- config.yaml, summary.json
+def write_config(run_dir: Path, config: dict[str, Any]) -> None:
+    """Write the run's resolved config as ``config.yaml``: the file a run re-runs from."""
+    (run_dir / CONFIG).write_text(OmegaConf.to_yaml(OmegaConf.create(config)))
+
+
+def write_summary(
+    run_dir: Path, *, env: str | None, agent: str, seed: int, progress: Progress, protocol: Protocol
+) -> dict[str, Any]:
+    """Write ``summary.json`` atomically (its existence marks the run finished) and return it."""
+    evaluations = progress.evaluations
+    summary = {
+        "env": env,
+        "agent": agent,
+        "seed": seed,
+        "episodes": progress.episodes,
+        "frames": progress.frames,
+        "updates": progress.updates,
+        "seconds": round(progress.seconds, 2),
+        "random_return": progress.random_return,
+        "first_eval_return": evaluations[0]["eval_return_mean"] if evaluations else None,
+        "final_eval_return": evaluations[-1]["eval_return_mean"] if evaluations else None,
+        "evaluations": evaluations,
+        "protocol": asdict(protocol),
+        "code": _code_version(),
+    }
+    tmp = run_dir / (SUMMARY + ".tmp")
+    tmp.write_text(json.dumps(summary, indent=2))
+    os.replace(tmp, run_dir / SUMMARY)
+    return summary
+
+
+def _code_version() -> str | None:
+    """``git describe --always --dirty`` of the package's checkout: which code made the run (None outside git)."""
+    try:
+        done = subprocess.run(
+            ["git", "describe", "--always", "--dirty"], cwd=Path(__file__).parent, capture_output=True, text=True,
+            timeout=10,
+        )  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return done.stdout.strip() or None if done.returncode == 0 else None
+
+
+# ---------------------------------------------------------------------------- is it the same run?
+def same_run(previous: dict[str, Any], current: dict[str, Any]) -> bool:
+    """Whether ``current`` describes the run recorded as ``previous``: same seed, precision, env, agent, protocol.
+
+    A key that only one side has is a key added to (or dropped from) the configs since the run was made;
+    it takes its default there, so only the keys both sides hold are compared.
+
+    Example:
+        >>> run = {"seed": 0, "env": {"name": "gyre"}, "agent": {"name": "td3", "hidden": [8]}, "protocol": {}}
+        >>> same_run(run, run | {"logger": {"progress": False}}), same_run(run, run | {"seed": 1})
+        (True, False)
+    """
+    if previous.get("seed") != current.get("seed"):
+        return False
+    if previous.get("precision", "fp32") != current.get("precision", "fp32"):
+        return False
+    for section in ("env", "agent", "protocol"):
+        old, new = previous.get(section) or {}, current.get(section) or {}
+        if any(old[k] != new[k] for k in old.keys() & new.keys()) or old.get("name") != new.get("name"):
+            return False
+    return True
+
+
+def finished_summary(run_dir: Path, config: dict[str, Any]) -> dict[str, Any] | None:
+    """The summary of a finished run in ``run_dir`` (``None`` if there is none), refusing a foreign one."""
+    summary_path, config_path = run_dir / SUMMARY, run_dir / CONFIG
+    if not summary_path.exists():
+        return None
+    if config_path.exists():
+        previous = OmegaConf.to_container(OmegaConf.load(config_path), resolve=True)
+        if not same_run(previous, config):
+            raise ConfigError(f"{run_dir} holds a finished run of another configuration")
+    return json.loads(summary_path.read_text()) | {"skipped": True}
