@@ -156,6 +156,7 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path, check_only: 
     before any work is done. ``check_only=True`` stops after those checks (the checkpoint to resume
     from included) and writes nothing: ``train.py`` checks every run of a command so, before it starts any.
     """
+    # prepare the run: every check before any work, and the resume decision
     run = prepare_run(cfg, Path(run_dir))
     if run.finished is not None:
         return run.finished
@@ -163,6 +164,7 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path, check_only: 
     checkpoint = open_checkpoint(run)
     if check_only:
         return {"checked": True, "resume": checkpoint is not None}
+    # build the pieces (restoring the checkpoint's states), then Algorithm 2's loop over collections
     pieces = build_pieces(run, env, eval_env, agent, checkpoint)
     progress, protocol = pieces.progress, run.protocol
     start = time.perf_counter() - progress.seconds
