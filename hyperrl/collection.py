@@ -98,7 +98,7 @@ def make_replay_buffer(size: int, batch_size: int, device: torch.device) -> Tens
     Example:
         >>> from tensordict import TensorDict
         >>> buffer = make_replay_buffer(100, 4, torch.device("cpu"))
-        >>> buffer.extend(TensorDict({"observation": torch.zeros(10, 3)}, batch_size=[10]))
+        >>> _ = buffer.extend(TensorDict({"observation": torch.zeros(10, 3)}, batch_size=[10]))  # its indices
         >>> len(buffer), buffer.sample().shape
         (10, torch.Size([4]))
     """
