@@ -1,0 +1,75 @@
+"""Turn run folders into the paper's tables (1–4) with interval estimates, and the learning-curve figures.
+
+Reads run folders only (``config.yaml``, ``metrics.csv``, ``summary.json``); it imports nothing else of the package
+but the command-line conventions of :mod:`hyperrl.cli`.
+For each task (env) and protocol, one row per agent:
+
+- ``train_mean ± train_std``: over seeds, of the mean training-episode return, warm-up episodes excluded;
+- ``eval_mean ± eval_std``: over seeds, of the mean over all evaluations of the evaluation return;
+- ``final_iqm [final_iqm_low, final_iqm_high]``: the interquartile mean over seeds of the final evaluation return,
+  with a 95% stratified-bootstrap interval (rliable);
+- ``p_improvement``: the probability that hyperl improves on the agent (Agarwal et al. 2021), on the final
+  evaluation returns;
+- ``paper_train_mean``, ``paper_eval_mean``: the paper's Tables 1–4 (5 seeds, 2000 training episodes).
+
+Then the questions the paper's single reference cannot answer, as agent-against-agent comparisons
+(:data:`COMPARISONS`, written as ``comparisons.csv``): does the hypernetwork help SAC (``hyperl_sac`` against
+``sac``), and does SAC help the hypernetwork and the MLP (``hyperl_sac`` against ``hyperl``, ``sac`` against ``td3``).
+
+Runs without ``summary.json`` (unfinished) are left out unless asked for, and counted in the report.
+
+The package's modules, in the order the report uses them: :mod:`~hyperrl.report.runs` (reading and choosing run
+folders), :mod:`~hyperrl.report.statistics` (rliable's interval estimates), :mod:`~hyperrl.report.tables` (the
+rows, the comparisons, CSV), :mod:`~hyperrl.report.markdown` (``results.md``), :mod:`~hyperrl.report.figures`
+(the learning curves) and :mod:`~hyperrl.report.command` (the command line):
+
+    python -m hyperrl.report docs/results/cpu-quick/runs --out docs/results/cpu-quick/report
+"""
+
+from __future__ import annotations
+
+from hyperrl.report.command import main
+from hyperrl.report.figures import agent_colors, plot_curves
+from hyperrl.report.markdown import format_comparisons, format_markdown
+from hyperrl.report.runs import AGENT_NOTES, AGENT_ORDER, REFERENCE_AGENT, Run, group_runs, load_runs, select_runs
+from hyperrl.report.statistics import DEFAULT_REPS, DEFAULT_SEED, iqm_with_interval, probability_of_improvement
+from hyperrl.report.tables import (
+    COLUMNS,
+    COMPARISON_COLUMNS,
+    COMPARISONS,
+    EXTRA_COLUMNS,
+    PAPER_EPISODES,
+    PAPER_RESULTS,
+    comparison_table,
+    results_table,
+    write_csv,
+)
+
+# The names of the single-module report (issue 17 split it), first those it exported, then its other public ones.
+__all__ = [
+    "COLUMNS",
+    "PAPER_RESULTS",
+    "Run",
+    "load_runs",
+    "select_runs",
+    "group_runs",
+    "iqm_with_interval",
+    "probability_of_improvement",
+    "results_table",
+    "COMPARISONS",
+    "comparison_table",
+    "format_markdown",
+    "write_csv",
+    "plot_curves",
+    "main",
+    "AGENT_ORDER",
+    "AGENT_NOTES",
+    "REFERENCE_AGENT",
+    "PAPER_EPISODES",
+    "DEFAULT_REPS",
+    "DEFAULT_SEED",
+    "COMPARISON_COLUMNS",
+    "EXTRA_COLUMNS",
+    "format_comparisons",
+    "agent_colors",
+]
