@@ -20,10 +20,11 @@ root_doc = "index"
 # the files it describes, read on GitHub; the pages include or link them, they are not pages themselves.
 exclude_patterns = ["_build", "results/**", "**/.ipynb_checkpoints"]
 
-myst_enable_extensions = ["colon_fence", "deflist", "dollarmath"]
+# ":::" fences for admonitions; no dollarmath, as the pages quote shell lines with "$".
+myst_enable_extensions = ["colon_fence"]
 myst_heading_anchors = 3
 
-autodoc_default_options = {"members": True, "show-inheritance": True}
+autodoc_default_options = {"members": True, "undoc-members": True, "show-inheritance": True}
 autodoc_member_order = "bysource"
 autodoc_typehints = "description"
 napoleon_google_docstring = True
