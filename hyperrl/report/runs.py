@@ -43,8 +43,6 @@ AGENT_ORDER = [
     "hyperl_ref_lr",
     "sac",
     "hyperl_sac",
-    "hyperl_bf16",
-    "hyperl_sac_bf16",
 ]
 
 REFERENCE_AGENT = "hyperl"
