@@ -26,21 +26,36 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, open_dict
 
 from hyperrl.cli import fail
-from hyperrl.config_schema import describe, one_line
+from hyperrl.config_schema import check_env_config, describe, one_line
 from hyperrl.trainer import ConfigError, train
 
 CONF = Path(__file__).resolve().parent / "conf"
 GROUPS = ("env", "agent", "protocol")
 
 
+def _config_dirs(argv: list[str]) -> list[Path]:
+    """The package's ``conf/`` and the ``--config-dir``/``-cd`` folder of the command line, if any."""
+    dirs = [CONF]
+    for i, arg in enumerate(argv):
+        if arg in ("--config-dir", "-cd") and i + 1 < len(argv):
+            dirs.append(Path(argv[i + 1]))
+        elif arg.startswith("--config-dir="):
+            dirs.append(Path(arg.partition("=")[2]))
+    return dirs
+
+
 def check_group_choices(argv: list[str]) -> None:
-    """Fail in one line on ``env=nope`` instead of Hydra's multi-line report."""
+    """Fail in one line on ``env=nope`` instead of Hydra's multi-line report.
+
+    The choices are the yaml files of the group in ``conf/`` and in the ``--config-dir`` folder.
+    """
+    dirs = _config_dirs(argv)
     for arg in argv:
         key, sep, value = arg.partition("=")
         key = key.lstrip("+~")
-        if not sep or key not in GROUPS:
+        if not sep or key not in GROUPS or arg.startswith("-"):
             continue
-        known = sorted(p.stem for p in (CONF / key).glob("*.yaml"))
+        known = sorted({p.stem for folder in dirs for p in (folder / key).glob("*.yaml")})
         for choice in value.split(","):
             if choice not in known:
                 raise ConfigError(f"unknown {key} {choice!r}; choose one of {known}")
@@ -136,6 +151,10 @@ def preflight(argv: list[str]) -> None:
         task = _task_config(cfg)
         try:
             _check_threads(task)
+            try:
+                check_env_config(task.env)  # a system named by import path: its keys against its constructor
+            except ValueError as err:
+                raise ConfigError(str(err)) from None
             train(task, run_dir, check_only=True)
         except ConfigError as err:
             raise ConfigError(f"{describe(task)}: {err}" if len(runs) > 1 else str(err)) from None

@@ -36,11 +36,11 @@ from dataclasses import dataclass, field
 from typing import Any, Union
 
 from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING
+from omegaconf import MISSING, OmegaConf
 from omegaconf.errors import ConfigKeyError, OmegaConfBaseException, ValidationError
 
 from hyperrl.agents import AgentConfig
-from hyperrl.envs import SYSTEMS
+from hyperrl.envs import SYSTEMS, resolve_system
 from hyperrl.trainer import Protocol
 
 __all__ = [
@@ -52,6 +52,7 @@ __all__ = [
     "LoggerConfig",
     "TrainSchema",
     "env_schema_name",
+    "check_env_config",
     "register",
     "one_line",
 ]
@@ -145,8 +146,7 @@ def _plain(value: Any) -> bool:
     return False
 
 
-def env_schema(system: str, env_cls: type) -> type:
-    """The schema of one env system: ``name``, ``system`` and the constructor's configurable keywords."""
+def _env_specs(system: str, env_cls: type) -> list[tuple[str, Any, Any]]:
     hints = typing.get_type_hints(env_cls.__init__)
     specs: list[tuple[str, Any, Any]] = [("name", str, NO_DEFAULT), ("system", str, system)]
     for param in inspect.signature(env_cls.__init__).parameters.values():
@@ -156,9 +156,48 @@ def env_schema(system: str, env_cls: type) -> type:
         if hint is None or not _plain(param.default if param.default is not param.empty else None):
             continue  # e.g. dtype: not expressible in yaml
         specs.append((param.name, hint, param.default))
+    return specs
+
+
+def env_schema(system: str, env_cls: type) -> type:
+    """The schema of one env system: ``name``, ``system`` and the constructor's configurable keywords."""
     return _make_schema(
-        f"{env_cls.__name__}Schema", specs, f"Hydra schema of the ``{system}`` system (:class:`{env_cls.__name__}`)."
+        f"{env_cls.__name__}Schema",
+        _env_specs(system, env_cls),
+        f"Hydra schema of the ``{system}`` system (:class:`{env_cls.__name__}`).",
     )
+
+
+def check_env_config(env_cfg: Mapping[str, Any]) -> None:
+    """Check the env config of a system named by import path against its class's constructor.
+
+    The library's own systems are checked by Hydra at composition (their yaml names ``schema_<system>``); a
+    user's class has no registered schema, so its keys and their types are checked here, against a schema
+    built from the constructor's signature as the registered ones are. Raises ``ValueError`` in one line.
+
+    Example:
+        >>> check_env_config({"name": "g", "system": "hyperrl.envs.GyreEnv", "A_range": [0.1, 0.2]})
+        >>> try:
+        ...     check_env_config({"name": "g", "system": "hyperrl.envs.GyreEnv", "A_range": [0.1, "x"]})
+        ... except ValueError as err:
+        ...     print(err)
+        env.A_range[1]=x: expected a number (float), got 'x' (str)
+    """
+    system = env_cfg.get("system")
+    if system in ENV_SCHEMAS:
+        return
+    env_cls = resolve_system(system)
+    specs = _env_specs(str(system), env_cls)
+    keywords = [key for key, _, _ in specs if key not in ("name", "system")]
+    for key in env_cfg:
+        if key not in ("name", "system") and key not in keywords:
+            raise ValueError(f"env.{key}: unknown key; {env_cls.__name__} takes {', '.join(keywords)}")
+    fields = [(key, *_field(hint, default)) for key, hint, default in specs]
+    schema = dataclasses.make_dataclass(f"{env_cls.__name__}Schema", fields)
+    try:
+        OmegaConf.merge(OmegaConf.create({"env": OmegaConf.structured(schema)}), {"env": dict(env_cfg)})
+    except OmegaConfBaseException as err:
+        raise ValueError(one_line(err)) from None
 
 
 def env_schema_name(system: str) -> str:

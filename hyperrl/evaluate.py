@@ -32,15 +32,10 @@ from omegaconf import OmegaConf  # noqa: E402
 from tqdm.auto import tqdm  # noqa: E402
 
 from hyperrl.cli import OneLineArgumentParser, UsageError, fail  # noqa: E402
-from hyperrl.evaluation import DEFAULT_AXES, DEFAULT_EPISODES_PER_CELL, GridAxis, evaluate_grid, grid_values  # noqa: E402
-from hyperrl.plots import (  # noqa: E402
-    cost_curves_figure,
-    gyre_rollouts,
-    gyre_trajectories_figure,
-    ks_controlled_figure,
-    ks_controlled_rollouts,
-    map_grid_figure,
-)
+from hyperrl.envs import import_object, resolve_system  # noqa: E402
+from hyperrl.envs.factory import env_keywords  # noqa: E402
+from hyperrl.evaluation import GridAxis, evaluate_grid, grid_values, map_axes, map_episodes_per_cell  # noqa: E402
+from hyperrl.plots import map_grid_figure  # noqa: E402
 from hyperrl.policy import POLICY_FILE, load_policy  # noqa: E402
 
 __all__ = ["EvaluatedRun", "difference_maps", "find_runs", "main"]
@@ -98,7 +93,10 @@ def _load(path: Path) -> EvaluatedRun:
 
 
 def _training_box(env_cfg: dict[str, Any], axes: tuple[GridAxis, GridAxis]) -> tuple[tuple[float, float], ...]:
-    return tuple(tuple(float(v) for v in env_cfg[f"{a.name}_range"]) for a in axes)
+    """The training range of each axis: the yaml's ``<name>_range``, else the constructor's default."""
+    keywords = env_keywords(resolve_system(env_cfg["system"]))
+    ranges = [env_cfg.get(f"{a.name}_range", keywords[f"{a.name}_range"].default) for a in axes]
+    return tuple(tuple(float(v) for v in r) for r in ranges)
 
 
 def _in_box(values: tuple[np.ndarray, np.ndarray], box) -> np.ndarray:
@@ -162,13 +160,16 @@ def _prepare(args) -> tuple[list[EvaluatedRun], tuple[GridAxis, GridAxis], int]:
             f"the runs are of different envs ({', '.join(envs)}): their maps and difference maps cannot be "
             "shared; evaluate each env's runs separately"
         )
-    system = runs[0].env_cfg["system"]
-    axes = DEFAULT_AXES[system]
+    env_cfg = runs[0].env_cfg
+    try:
+        axes = map_axes(env_cfg)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
     axes = tuple(
         GridAxis(axis.name, *override) if override is not None else axis
         for axis, override in zip(axes, (args.axis_1, args.axis_2), strict=True)
     )
-    episodes = args.episodes_per_cell or DEFAULT_EPISODES_PER_CELL[system]
+    episodes = args.episodes_per_cell or map_episodes_per_cell(env_cfg)
     return runs, axes, episodes  # type: ignore[return-value]
 
 
@@ -211,17 +212,11 @@ def _figures(runs: list[EvaluatedRun], axes, values, out: Path, rollouts: bool, 
     first_seed = {}
     for run in sorted(runs, key=lambda r: (r.agent, r.seed)):
         first_seed.setdefault(run.agent, run.policy)
-    if env_cfg["system"] == "ks":
-        data = ks_controlled_rollouts(env_cfg, first_seed, nu=0.25, y_ref=-1.0, max_steps=max_steps)
-        _save(ks_controlled_figure(data, env_cfg), out / f"ks_controlled_{env_name}.png")
-        _save(cost_curves_figure({k: v[None] for k, v in data.items()}, f"{env_name}: nu = 0.25, y_ref = -1"),
-              out / f"costs_{env_name}.png")  # fmt: skip
-    else:
-        data = gyre_rollouts(env_cfg, first_seed, max_steps=max_steps)
-        _save(
-            gyre_trajectories_figure(data, float(env_cfg.get("eps", 0.25))), out / f"gyre_trajectories_{env_name}.png"
-        )
-        _save(cost_curves_figure(data, f"{env_name}: the four (A, omega) pairs"), out / f"costs_{env_name}.png")
+    draw = resolve_system(env_cfg["system"]).rollout_figures
+    if draw is None:
+        return
+    for stem, fig in import_object(draw)(env_cfg, first_seed, max_steps=max_steps).items():
+        _save(fig, out / f"{stem}_{env_name}.png")
 
 
 def difference_maps(means: dict[str, np.ndarray]) -> dict[str, np.ndarray]:

@@ -17,7 +17,7 @@ from omegaconf import OmegaConf
 from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 
-from hyperrl.envs import make_env
+from hyperrl.envs import SYSTEMS, make_env, resolve_system
 from hyperrl.policy import load_policy
 
 __all__ = [
@@ -30,6 +30,8 @@ __all__ = [
     "GridAxis",
     "DEFAULT_AXES",
     "DEFAULT_EPISODES_PER_CELL",
+    "map_axes",
+    "map_episodes_per_cell",
     "grid_values",
     "evaluate_grid",
 ]
@@ -151,12 +153,35 @@ class GridAxis:
     high: float
 
 
-# The generalization maps' default axes, wider than the training ranges on purpose.
-DEFAULT_AXES: dict[str, tuple[GridAxis, GridAxis]] = {
-    "ks": (GridAxis("nu", -0.5, 0.5), GridAxis("y_ref", -4.0, 4.0)),
-    "gyre": (GridAxis("A", 0.05, 0.6), GridAxis("omega", 0.3, 4.5)),
-}
-DEFAULT_EPISODES_PER_CELL = {"ks": 16, "gyre": 32}
+def map_axes(env_cfg: Mapping[str, Any]) -> tuple[GridAxis, GridAxis]:
+    """The default generalization map of ``env_cfg``'s system: its class's ``map_axes``.
+
+    A class that declares none gets its first two parameters over their training ranges (``<name>_range``).
+
+    Example:
+        >>> map_axes({"system": "gyre"})
+        (GridAxis(name='A', low=0.05, high=0.6), GridAxis(name='omega', low=0.3, high=4.5))
+    """
+    cls = resolve_system(env_cfg.get("system"))
+    if cls.map_axes is not None:
+        return tuple(GridAxis(str(name), float(low), float(high)) for name, low, high in cls.map_axes)  # type: ignore[return-value]
+    env = make_env(env_cfg, batch_size=1, seed=0)
+    return tuple(GridAxis(name, *map(float, getattr(env, f"{name}_range"))) for name in env.param_names[:2])  # type: ignore[return-value]
+
+
+def map_episodes_per_cell(env_cfg: Mapping[str, Any]) -> int:
+    """Episodes per cell of a generalization map of ``env_cfg``'s system (its class's ``map_episodes_per_cell``).
+
+    Example:
+        >>> map_episodes_per_cell({"system": "ks"})
+        16
+    """
+    return int(resolve_system(env_cfg.get("system")).map_episodes_per_cell)
+
+
+# The library's own systems' defaults by short name, read from their classes.
+DEFAULT_AXES: dict[str, tuple[GridAxis, GridAxis]] = {name: map_axes({"system": name}) for name in SYSTEMS}
+DEFAULT_EPISODES_PER_CELL: dict[str, int] = {name: map_episodes_per_cell({"system": name}) for name in SYSTEMS}
 
 
 def grid_values(axes: tuple[GridAxis, GridAxis], cells: int) -> tuple[torch.Tensor, torch.Tensor]:

@@ -33,6 +33,8 @@ __all__ = [
     "cost_curves_figure",
     "generalization_map",
     "map_grid_figure",
+    "ks_rollout_figures",
+    "gyre_rollout_figures",
 ]
 
 PAPER_KS_NUS = (0.0, 0.2, -0.25, -0.1)  # paper figure "KS_nu"
@@ -285,3 +287,28 @@ def map_grid_figure(
     if suptitle:
         fig.suptitle(suptitle, fontsize=9)
     return fig
+
+
+# ---------------------------------------------------------------------------- rollout figures, by system
+def ks_rollout_figures(
+    env_cfg: Mapping[str, Any], policies: Mapping[str, Any], max_steps: int | None = None
+) -> dict[str, Figure]:
+    """``KSEnv.rollout_figures``: the controlled solutions at ``nu = 0.25, y_ref = -1`` and their cost curves."""
+    data = ks_controlled_rollouts(env_cfg, policies, nu=0.25, y_ref=-1.0, max_steps=max_steps)
+    name = env_cfg.get("name", "ks")
+    return {
+        "ks_controlled": ks_controlled_figure(data, env_cfg),
+        "costs": cost_curves_figure({k: v[None] for k, v in data.items()}, f"{name}: nu = 0.25, y_ref = -1"),
+    }
+
+
+def gyre_rollout_figures(
+    env_cfg: Mapping[str, Any], policies: Mapping[str, Any], max_steps: int | None = None
+) -> dict[str, Figure]:
+    """``GyreEnv.rollout_figures``: the paths over the FTLE field of the four (A, omega) pairs and their costs."""
+    data = gyre_rollouts(env_cfg, policies, max_steps=max_steps)
+    name = env_cfg.get("name", "gyre")
+    return {
+        "gyre_trajectories": gyre_trajectories_figure(data, float(env_cfg.get("eps", 0.25))),
+        "costs": cost_curves_figure(data, f"{name}: the four (A, omega) pairs"),
+    }

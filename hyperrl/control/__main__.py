@@ -23,8 +23,10 @@ from pathlib import Path
 import torch
 
 from hyperrl.cli import OneLineArgumentParser, UsageError, fail
-from hyperrl.control.core import DEFAULT_MPC
+from hyperrl.control.core import default_mpc
 from hyperrl.control.gap import compare, find_policy_runs, format_markdown, write_outputs
+from hyperrl.control.models import planning_model_class
+from hyperrl.envs import resolve_system
 
 logger = logging.getLogger("hyperrl.control")
 
@@ -43,7 +45,7 @@ def _parser() -> OneLineArgumentParser:
         "--open-loop",
         choices=("auto", "yes", "no"),
         default="auto",
-        help="evaluate the full-episode open loop (auto: gyre only; on KS it is hopeless, see the README)",
+        help="evaluate the full-episode open loop (auto: where the planning model says so: gyre, not KS)",
     )
     parser.add_argument("--open-loop-iterations", type=int, default=150)
     for name, kind in (
@@ -76,8 +78,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         runs = find_policy_runs(args.runs, include_unfinished=args.include_unfinished)
         env_cfg = runs[0].env_cfg
         system = str(env_cfg.get("system"))
-        if system not in DEFAULT_MPC:
-            raise UsageError(f"no MPC for system {system!r}")
+        try:
+            env_cls = resolve_system(system)
+            if env_cls.planning_model is None:
+                raise ValueError(f"{system} has no planning model")
+            model_cls = planning_model_class(env_cls)
+        except ValueError as err:  # a system that does not import, names no model, or a model that does not import
+            raise UsageError(str(err)) from None
         overrides = {
             key: getattr(args, f"mpc_{key}")
             for key in (
@@ -92,7 +99,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
             if getattr(args, f"mpc_{key}") is not None
         }
-        settings = replace(DEFAULT_MPC[system], **overrides)
+        settings = replace(default_mpc(env_cls), **overrides)
         try:
             settings.validate()
         except ValueError as err:
@@ -105,7 +112,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     torch.set_num_threads(args.threads)
     torch.set_flush_denormal(True)
-    with_open_loop = args.open_loop == "yes" or (args.open_loop == "auto" and system == "gyre")
+    with_open_loop = args.open_loop == "yes" or (args.open_loop == "auto" and model_cls.open_loop_by_default)
     env_name = runs[0].env_name
     logger.info("%s: %d policies, %d instances, MPC %s", env_name, len(runs), args.episodes, settings)
     start, cpu_start = time.perf_counter(), time.process_time()

@@ -21,12 +21,13 @@ from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl.envs.utils import step_mdp
 from tqdm.auto import tqdm
 
-from hyperrl.control.models import planning_model
+from hyperrl.control.models import planning_model, planning_model_class
 from hyperrl.control.planners import PlannerSettings, gradient_plan, plan
-from hyperrl.envs import GyreEnv, KSEnv, ParametricEnv
+from hyperrl.envs import SYSTEMS, ParametricEnv
 
 __all__ = [
     "DEFAULT_MPC",
+    "default_mpc",
     "CRUDE_MPC",
     "mpc_settings",
     "open_loop",
@@ -38,49 +39,24 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
-# The defaults of :func:`mpc`, per system, chosen by measurement (README of docs/results/cpu-quick/optimal-control).
-DEFAULT_MPC: dict[str, PlannerSettings] = {
-    # Cross-entropy sampling: 1024 smooth candidate plans of 150 steps per instance, 4 refits per
-    # re-planning, a quarter of the samples kept at the initial spread (restarts), the pursuit plan as an
-    # extra candidate and a straight-run cost-to-go at the horizon. 256 candidates missed a better route on
-    # some instances; 2048 gain 0.05%. A gradient polish of the best plans (gradient_steps > 0) did not pay
-    # (no better return at 3x the compute), so it is off by default (benchmarks/mpc.py).
-    "gyre": PlannerSettings(
-        horizon=150,
-        iterations=4,
-        replan_every=5,
-        candidates=1024,
-        elites=16,
-        knot_spacing=10,
-        init_std=0.8,
-        min_std=0.05,
-        explore=0.25,
-        gradient_steps=0,
-        refine=4,
-        lr=0.1,
-        terminal_weight=1.0,
-        pursuit=True,
-    ),
-    # Gradient MPC: 15 Adam steps (lr 0.3, tanh actions) on a 40-step (8 time units) horizon, re-planned every
-    # 5 steps from the shifted plan. Horizons of 10 and 20 lose 12% and 1.6%, a horizon of 80 loses 15% (the
-    # chaotic landscape gets rough), truncating the gradient to 10-step windows loses 17%, lr 0.1 loses 7%,
-    # 30 iterations gain 0.9% (benchmarks/mpc.py, 16 instances of 200 steps).
-    "ks": PlannerSettings(horizon=40, iterations=15, replan_every=5, lr=0.3),
-}
 
+def default_mpc(env_cls: type[ParametricEnv]) -> PlannerSettings:
+    """The MPC defaults of a system: its planning model's ``mpc_defaults`` (``ValueError`` if it has none).
+
+    Example:
+        >>> from hyperrl.envs import KSEnv
+        >>> default_mpc(KSEnv).horizon
+        40
+    """
+    return PlannerSettings(**planning_model_class(env_cls).mpc_defaults)
+
+
+# The library's own systems' MPC defaults by short name, read from their planning models.
+DEFAULT_MPC: dict[str, PlannerSettings] = {name: default_mpc(cls) for name, cls in SYSTEMS.items()}
 # The crude gradient-only planners of the issue that asked for this module: the figures to beat.
 CRUDE_MPC: dict[str, PlannerSettings] = {
-    "gyre": PlannerSettings(horizon=60, iterations=25, replan_every=10, lr=0.1),
-    "ks": PlannerSettings(horizon=10, iterations=15, replan_every=5, lr=0.1),
+    name: PlannerSettings(**planning_model_class(cls).crude_mpc) for name, cls in SYSTEMS.items()
 }
-
-
-def _system(env: ParametricEnv) -> str:
-    if isinstance(env, GyreEnv):
-        return "gyre"
-    if isinstance(env, KSEnv):
-        return "ks"
-    raise TypeError(f"hyperrl.control: unsupported env {type(env).__name__}; expected GyreEnv or KSEnv")
 
 
 def mpc_settings(env: ParametricEnv, **overrides) -> PlannerSettings:
@@ -91,7 +67,7 @@ def mpc_settings(env: ParametricEnv, **overrides) -> PlannerSettings:
         >>> mpc_settings(GyreEnv(batch_size=[2], seed=0), horizon=40).horizon
         40
     """
-    settings = replace(DEFAULT_MPC[_system(env)], **{k: v for k, v in overrides.items() if v is not None})
+    settings = replace(default_mpc(type(env)), **{k: v for k, v in overrides.items() if v is not None})
     settings.validate()
     return settings
 
@@ -258,7 +234,7 @@ def mpc(
         >>> out["next", "reward"].shape
         torch.Size([2, 20, 1])
     """
-    base = settings if settings is not None else DEFAULT_MPC[_system(env)]
+    base = settings if settings is not None else default_mpc(type(env))
     given = {"horizon": horizon, "iterations": iterations, "replan_every": replan_every, **overrides}
     unknown = set(given) - set(PlannerSettings.__dataclass_fields__)
     if unknown:

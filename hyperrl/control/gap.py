@@ -18,7 +18,6 @@
 from __future__ import annotations
 
 import csv
-import inspect
 import json
 import logging
 import math
@@ -38,7 +37,8 @@ from tensordict import TensorDictBase
 from hyperrl.cli import UsageError
 from hyperrl.control.core import mpc, open_loop, policy_rollout, replay, start_state
 from hyperrl.control.planners import PlannerSettings
-from hyperrl.envs import SYSTEMS, ParametricEnv, make_env
+from hyperrl.envs import ParametricEnv, make_env, resolve_system
+from hyperrl.envs.factory import env_keywords
 from hyperrl.evaluation import rollout_returns
 from hyperrl.policy import POLICY_FILE, load_policy, read_policy_record
 
@@ -133,12 +133,13 @@ def _plain(value: Any) -> Any:
 def _effective_env_config(env_cfg: Mapping[str, Any]) -> dict[str, Any]:
     """``env_cfg`` with the env constructor's defaults filled in, so that an older record that left a key to
     its default and a newer one that spells it out compare equal when they describe the same env."""
-    cls = SYSTEMS.get(str(env_cfg.get("system")))
-    full: dict[str, Any] = {}
-    if cls is not None:
-        for name, parameter in inspect.signature(cls.__init__).parameters.items():
-            if parameter.default is not inspect.Parameter.empty and name not in ("batch_size", "device", "seed"):
-                full[name] = parameter.default
+    try:
+        keywords = env_keywords(resolve_system(env_cfg.get("system")))
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    full: dict[str, Any] = {
+        name: parameter.default for name, parameter in keywords.items() if parameter.default is not parameter.empty
+    }
     full.update(env_cfg)
     return {k: _plain(v) for k, v in full.items()}
 

@@ -11,13 +11,15 @@ is used by the planners.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import torch
 
 from hyperrl.dynamics import gyre_step
 from hyperrl.envs import GyreEnv, KSEnv, ParametricEnv
+from hyperrl.envs.factory import import_object
 
-__all__ = ["GyreModel", "KSModel", "PlanningModel", "planning_model", "horizon_return"]
+__all__ = ["GyreModel", "KSModel", "PlanningModel", "planning_model", "planning_model_class", "horizon_return"]
 
 
 @dataclass
@@ -46,6 +48,34 @@ class GyreModel:
     low: torch.Tensor
     high: torch.Tensor
     action_dim: int = 2
+
+    # The MPC defaults (keywords of hyperrl.control.PlannerSettings), chosen by measurement (README of
+    # docs/results/cpu-quick/optimal-control). Cross-entropy sampling: 1024 smooth candidate plans of 150
+    # steps per instance, 4 refits per re-planning, a quarter of the samples kept at the initial spread
+    # (restarts), the pursuit plan as an extra candidate and a straight-run cost-to-go at the horizon. 256
+    # candidates missed a better route on some instances; 2048 gain 0.05%. A gradient polish of the best
+    # plans (gradient_steps > 0) did not pay (no better return at 3x the compute), so it is off by default
+    # (benchmarks/mpc.py).
+    mpc_defaults: ClassVar[dict[str, Any]] = {
+        "horizon": 150,
+        "iterations": 4,
+        "replan_every": 5,
+        "candidates": 1024,
+        "elites": 16,
+        "knot_spacing": 10,
+        "init_std": 0.8,
+        "min_std": 0.05,
+        "explore": 0.25,
+        "gradient_steps": 0,
+        "refine": 4,
+        "lr": 0.1,
+        "terminal_weight": 1.0,
+        "pursuit": True,
+    }
+    # The crude gradient-only planner of the issue that asked for hyperrl.control: the figure to beat.
+    crude_mpc: ClassVar[dict[str, Any]] = {"horizon": 60, "iterations": 25, "replan_every": 10, "lr": 0.1}
+    # The full-episode open loop is worth running here (python -m hyperrl.control --open-loop auto).
+    open_loop_by_default: ClassVar[bool] = True
 
     @classmethod
     def from_env(cls, env: GyreEnv) -> GyreModel:
@@ -111,6 +141,19 @@ class KSModel:
 
     env: KSEnv
 
+    # Gradient MPC: 15 Adam steps (lr 0.3, tanh actions) on a 40-step (8 time units) horizon, re-planned every
+    # 5 steps from the shifted plan. Horizons of 10 and 20 lose 12% and 1.6%, a horizon of 80 loses 15% (the
+    # chaotic landscape gets rough), truncating the gradient to 10-step windows loses 17%, lr 0.1 loses 7%,
+    # 30 iterations gain 0.9% (benchmarks/mpc.py, 16 instances of 200 steps).
+    mpc_defaults: ClassVar[dict[str, Any]] = {"horizon": 40, "iterations": 15, "replan_every": 5, "lr": 0.3}
+    crude_mpc: ClassVar[dict[str, Any]] = {"horizon": 10, "iterations": 15, "replan_every": 5, "lr": 0.1}
+    # On KS the full-episode open loop is hopeless (README of docs/results/cpu-quick/optimal-control).
+    open_loop_by_default: ClassVar[bool] = False
+
+    @classmethod
+    def from_env(cls, env: KSEnv) -> KSModel:
+        return cls(env)
+
     @property
     def action_dim(self) -> int:
         return self.env.action_dim
@@ -141,13 +184,29 @@ class KSModel:
 PlanningModel = GyreModel | KSModel
 
 
+def system_label(cls: type[ParametricEnv]) -> str:
+    """How messages name a system: its short name, else its import path."""
+    return cls.system_name or f"{cls.__module__}.{cls.__qualname__}"
+
+
+def planning_model_class(env_cls: type[ParametricEnv]) -> type:
+    """The planning model class an env class names (its ``planning_model`` import path).
+
+    Raises ``ValueError`` ``<system> has no planning model`` for a class that names none.
+
+    Example:
+        >>> from hyperrl.envs import KSEnv
+        >>> planning_model_class(KSEnv).__name__
+        'KSModel'
+    """
+    if env_cls.planning_model is None:
+        raise ValueError(f"{system_label(env_cls)} has no planning model")
+    return import_object(env_cls.planning_model)
+
+
 def planning_model(env: ParametricEnv) -> PlanningModel:
-    """The planning model of ``env`` (a :class:`~hyperrl.envs.GyreEnv` or :class:`~hyperrl.envs.KSEnv`)."""
-    if isinstance(env, GyreEnv):
-        return GyreModel.from_env(env)
-    if isinstance(env, KSEnv):
-        return KSModel(env)
-    raise TypeError(f"hyperrl.control: no planning model for {type(env).__name__}; expected GyreEnv or KSEnv")
+    """The planning model of ``env``: the class its system names, built by ``from_env(env)``."""
+    return planning_model_class(type(env)).from_env(env)
 
 
 def horizon_return(

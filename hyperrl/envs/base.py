@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
@@ -13,11 +15,15 @@ __all__ = ["ParametricEnv"]
 
 
 class ParametricEnv(EnvBase):
-    """Base of :class:`~hyperrl.envs.KSEnv` and :class:`~hyperrl.envs.GyreEnv`.
+    """Base of every system: :class:`~hyperrl.envs.KSEnv`, :class:`~hyperrl.envs.GyreEnv`, and a user's own.
 
     Internal state is stored flat, ``(B, ...)`` with ``B = prod(batch_size)`` (1 for ``batch_size=[]``),
-    so that partial resets are plain row indexing. Subclasses implement :meth:`_reset_rows`,
-    :meth:`_observe` and :meth:`_step`.
+    so that partial resets are plain row indexing. A subclass (the contract, ``docs/own-system.md``) sets
+    ``obs_dim``, ``params_dim``, ``action_dim``, ``state_dim``, ``param_names`` and ``max_steps``, takes each
+    parameter's range as a keyword ``<name>_range``, and implements :meth:`_sample_params`,
+    :meth:`_reset_rows`, :meth:`_observe`, :meth:`_shared_states` and :meth:`_step` (returning
+    :meth:`_pack_step`). The class attributes below tell the library the rest (map axes, physical
+    parameters, planning model).
 
     TensorDict keys: ``"observation"`` (what the agent measures), ``"params"`` (mu), ``"action"``,
     ``"reward"``, ``"done"``/``"terminated"``/``"truncated"``, and the two parts of the reward,
@@ -29,6 +35,22 @@ class ParametricEnv(EnvBase):
     params_dim: int
     action_dim: int
     param_names: tuple[str, ...]
+
+    # What the library needs to know about a system, declared by its class (docs/own-system.md).
+    #: The short name ``system:`` takes in an env yaml (``"ks"``); ``None``: the class is named by import path.
+    system_name: ClassVar[str | None] = None
+    #: The default generalization map (``python -m hyperrl.evaluate``): ``((name, low, high), (name, low, high))``;
+    #: ``None``: the first two parameters over their training ranges.
+    map_axes: ClassVar[tuple[tuple[str, float, float], tuple[str, float, float]] | None] = None
+    #: Episodes per cell of a generalization map, by default.
+    map_episodes_per_cell: ClassVar[int] = 16
+    #: The names in ``param_names`` that are physical (to be estimated), as opposed to task choices such as a target.
+    physical_params: tuple[str, ...] = ()
+    #: Import path of the planning model of :mod:`hyperrl.control` (a class with ``from_env(env)``); ``None``: none.
+    planning_model: ClassVar[str | None] = None
+    #: Import path of a function ``(env_cfg, policies, max_steps) -> {name: Figure}`` drawing example rollouts
+    #: (``python -m hyperrl.evaluate``); ``None``: no rollout figures.
+    rollout_figures: ClassVar[str | None] = None
 
     def __init__(
         self,

@@ -40,6 +40,13 @@ class GyreEnv(ParametricEnv):
     obs_dim = 3
     action_dim = 2
     state_dim = 2
+    physical_params = ("A", "omega")
+    system_name = "gyre"
+    # The generalization maps' axes, wider than the training ranges on purpose.
+    map_axes = (("A", 0.05, 0.6), ("omega", 0.3, 4.5))
+    map_episodes_per_cell = 32
+    planning_model = "hyperrl.control.models.GyreModel"
+    rollout_figures = "hyperrl.plots.gyre_rollout_figures"
 
     def __init__(
         self,

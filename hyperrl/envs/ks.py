@@ -41,6 +41,13 @@ class KSEnv(ParametricEnv):
 
     param_names = ("y_ref", "nu")
     params_dim = 2
+    physical_params = ("nu",)
+    system_name = "ks"
+    # The generalization maps' axes, wider than the training ranges on purpose.
+    map_axes = (("nu", -0.5, 0.5), ("y_ref", -4.0, 4.0))
+    map_episodes_per_cell = 16
+    planning_model = "hyperrl.control.models.KSModel"
+    rollout_figures = "hyperrl.plots.ks_rollout_figures"
     # ``frame_skip`` is implemented in :meth:`_step` (``solver.advance(..., frame_skip)``). Without this
     # flag torchrl >= 0.15 sees ``self.frame_skip > 1`` and wraps the env in a FrameSkipTransform,
     # which would repeat every action twice more (4 solver steps per control step, 500-step episodes).
