@@ -32,8 +32,8 @@ from omegaconf import OmegaConf  # noqa: E402
 from tqdm.auto import tqdm  # noqa: E402
 
 from hyperrl.cli import OneLineArgumentParser, UsageError, fail  # noqa: E402
-from hyperrl.envs import import_object, resolve_system  # noqa: E402
-from hyperrl.envs.factory import env_keywords  # noqa: E402
+from hyperrl.envs import resolve_system  # noqa: E402
+from hyperrl.envs.factory import env_keywords, import_object  # noqa: E402
 from hyperrl.evaluation import GridAxis, evaluate_grid, grid_values, map_axes, map_episodes_per_cell  # noqa: E402
 from hyperrl.plots import map_grid_figure  # noqa: E402
 from hyperrl.policy import POLICY_FILE, load_policy  # noqa: E402

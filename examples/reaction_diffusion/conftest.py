@@ -1,0 +1,10 @@
+"""Put this example's folder on ``sys.path``, as ``PYTHONPATH=examples/reaction_diffusion`` does for a user."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))

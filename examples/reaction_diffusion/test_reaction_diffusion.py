@@ -1,0 +1,130 @@
+"""The reaction-diffusion system against independent solvers: scipy's ODE integrator and Riccati solver."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from lqr import cost_matrices, lqr_policy, optimal_cost, riccati, stationary_gain
+from reaction_diffusion import ReactionDiffusionEnv, rd_operator
+from scipy.integrate import solve_ivp
+from scipy.linalg import solve_discrete_are
+from torchrl.envs.utils import check_env_specs
+
+from hyperrl.envs import make_env
+from hyperrl.evaluation import rollout_from, rollout_returns
+
+MU = torch.tensor([[0.2, 0.0], [0.45, 0.7], [0.6, 1.0]], dtype=torch.float64)
+
+
+def test_exact_step_matches_solve_ivp_on_the_semi_discrete_ode():
+    env = ReactionDiffusionEnv(batch_size=[3], seed=0, dtype=torch.float64)
+    td = env.reset(env.reset().set("params", MU))
+    A, B = (m.numpy() for m in env.continuous_model(MU))
+    y = env.state.numpy()
+    rng = np.random.default_rng(0)
+    for _ in range(2):  # two steps, two different held actions
+        action = rng.uniform(-1, 1, size=(3, env.action_dim))
+        td = env.step(td.set("action", torch.as_tensor(action)))["next"]
+        for i in range(3):
+            sol = solve_ivp(
+                lambda t, z, i=i, a=action[i]: A[i] @ z + B @ a, (0.0, env.dt), y[i], rtol=1e-12, atol=1e-14
+            )
+            assert np.allclose(env.state[i].numpy(), sol.y[:, -1], rtol=1e-9, atol=1e-11)
+        y = env.state.numpy()
+
+
+def test_the_operator_has_the_central_difference_spectrum_and_unstable_waves():
+    n, length, diffusion = 32, 2 * np.pi, 0.1
+    h = length / n
+    lam, c = 0.45, 0.7
+    A = rd_operator(torch.tensor(lam), torch.tensor(c), n_points=n, length=length, diffusion=diffusion).numpy()
+    theta = 2 * np.pi * np.arange(n) / n  # k h for the grid's wavenumbers
+    expected = lam - diffusion * (2 - 2 * np.cos(theta)) / h**2 - 1j * c * np.sin(theta) / h
+    assert np.allclose(np.sort_complex(np.linalg.eigvals(A)), np.sort_complex(expected), atol=1e-9)
+    # The longest waves (k = 1) grow without control over the whole training range: lam > D k^2.
+    growth_k1 = 0.2 - diffusion * (2 - 2 * np.cos(theta[1])) / h**2
+    assert growth_k1 > 0
+
+
+def test_stationary_gain_matches_scipy_discrete_are():
+    env = ReactionDiffusionEnv(batch_size=[1], seed=0)
+    A, B = env.discrete_model(MU)
+    Q, R = cost_matrices(env)
+    K, P = stationary_gain(A, B, Q, R)
+    for i in range(len(MU)):
+        a, b, q, r = A[i].numpy(), B[i].numpy(), Q.numpy(), R.numpy()
+        p = solve_discrete_are(a, b, q, r)
+        k = np.linalg.solve(r + b.T @ p @ b, b.T @ p @ a)
+        assert np.allclose(P[i].numpy(), p, rtol=1e-8, atol=1e-10)
+        assert np.allclose(K[i].numpy(), k, rtol=1e-8, atol=1e-10)
+
+
+def test_finite_horizon_recursion_matches_a_naive_numpy_recursion():
+    env = ReactionDiffusionEnv(batch_size=[1], seed=0)
+    A, B = env.discrete_model(MU)
+    Q, R = cost_matrices(env)
+    K, P0 = riccati(A, B, Q, R, env.max_steps)
+    assert K.shape == (len(MU), env.max_steps, env.action_dim, env.state_dim)
+    for i in range(len(MU)):
+        a, b, q, r = A[i].numpy(), B[i].numpy(), Q.numpy(), R.numpy()
+        p = np.zeros_like(a)
+        gains = []
+        for _ in range(env.max_steps):
+            k = np.linalg.inv(r + b.T @ p @ b) @ b.T @ p @ a
+            p = q + a.T @ p @ a - a.T @ p @ b @ k
+            gains.append(k)
+        assert np.allclose(P0[i].numpy(), p, rtol=1e-9, atol=1e-12)
+        assert np.allclose(K[i].numpy(), np.stack(gains[::-1]), rtol=1e-9, atol=1e-12)
+    assert torch.count_nonzero(K[:, -1]) == 0  # the last action only pays: the next state is not costed
+
+
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_lqr_return_through_the_env_is_the_bound_when_nothing_saturates(dtype):
+    env = ReactionDiffusionEnv(batch_size=[64], seed=1, dtype=dtype)
+    start = env.reset()
+    bound = -optimal_cost(env, start["params"], env.state)
+    policy = lqr_policy(env)
+    returns = rollout_returns(rollout_from(env, policy, start.select("params").set("state", env.state)))["return"]
+    returns = returns.double().reshape(-1)
+    free = policy.module.saturated == 0
+    assert free.double().mean() >= 0.95  # the chosen alpha and initial scale: LQR seldom saturates
+    rtol = 1e-9 if dtype is torch.float64 else 1e-4
+    assert torch.allclose(returns[free], bound[free], rtol=rtol)
+    assert bool((returns <= bound + rtol * bound.abs()).all())  # nothing beats the unconstrained optimum
+
+
+def test_the_bound_is_optimal_against_perturbed_gains_and_random_actions():
+    env = ReactionDiffusionEnv(batch_size=[16], seed=2, dtype=torch.float64)
+    start = env.reset()
+    bound = -optimal_cost(env, start["params"], env.state)
+    policy = lqr_policy(env)
+    policy.module._gains_for(start["params"])
+    policy.module._gains = policy.module._gains * 1.05  # a slightly detuned feedback
+    detuned = rollout_returns(rollout_from(env, policy, start.select("params").set("state", env.state)))["return"]
+    random = rollout_returns(rollout_from(env, None, start.select("params").set("state", env.state)))["return"]
+    assert bool((detuned.reshape(-1) < bound).all())
+    assert random.mean() < detuned.mean()
+
+
+def test_check_env_specs_and_the_contract():
+    for batch in ([3], [2, 2]):
+        check_env_specs(ReactionDiffusionEnv(batch_size=batch, seed=0))
+    env = make_env({"system": "reaction_diffusion.ReactionDiffusionEnv", "c_range": [0.5, 0.5]}, batch_size=5, seed=0)
+    td = env.reset()
+    assert torch.all(td["params"][:, 1] == 0.5)
+    assert env.physical_params == ("lam", "c") == env.param_names
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"lam_range": (0.6, 0.2)}, "lam_range is reversed"),
+        ({"dt": 0.0}, "dt must be a positive number"),
+        ({"n_init_modes": 40}, "n_init_modes=40 exceeds"),
+        ({"max_steps": 0}, "max_steps must be an integer >= 1"),
+    ],
+)
+def test_bad_arguments_are_one_line_value_errors(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        ReactionDiffusionEnv(batch_size=[1], **kwargs)
