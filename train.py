@@ -6,6 +6,7 @@ A thin Hydra entry point; the algorithm lives in :func:`hyperrl.trainer.train`. 
     python train.py env=ks_param agent=td3 protocol=paper device=cuda
     python train.py env=gyre_param agent=hyperl seed=0,1,2 -m   # a sweep (add hydra/launcher=joblib)
     python train.py resume=true hydra.run.dir=runs/...          # continue an interrupted run
+    python train.py --config-dir my_conf env=my_env             # your own system (docs/own-system.md)
 
 Bad input is one line ``error: …`` on stderr and exit code 2, before anything is written: before Hydra
 starts, :func:`preflight` composes every run the command line asks for (each job of a sweep too) exactly

@@ -38,7 +38,8 @@ def test_the_operator_has_the_central_difference_spectrum_and_unstable_waves():
     n, length, diffusion = 32, 2 * np.pi, 0.1
     h = length / n
     lam, c = 0.45, 0.7
-    A = rd_operator(torch.tensor(lam), torch.tensor(c), n_points=n, length=length, diffusion=diffusion).numpy()
+    lam_t, c_t = torch.tensor(lam, dtype=torch.float64), torch.tensor(c, dtype=torch.float64)
+    A = rd_operator(lam_t, c_t, n_points=n, length=length, diffusion=diffusion).numpy()
     theta = 2 * np.pi * np.arange(n) / n  # k h for the grid's wavenumbers
     expected = lam - diffusion * (2 - 2 * np.cos(theta)) / h**2 - 1j * c * np.sin(theta) / h
     assert np.allclose(np.sort_complex(np.linalg.eigvals(A)), np.sort_complex(expected), atol=1e-9)

@@ -149,10 +149,6 @@ def _run_order(run: PolicyRun) -> tuple:
     return (rank, run.agent, -1 if run.seed is None else run.seed, str(run.path))
 
 
-def _system(env_cfg: dict[str, Any]) -> str:
-    return str(env_cfg.get("system"))
-
-
 def _result(
     name: str, seed: int | None, rollout: TensorDictBase, controller_seconds: float, wall: float
 ) -> MethodResult:
