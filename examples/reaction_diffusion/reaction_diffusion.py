@@ -98,7 +98,7 @@ class ReactionDiffusionEnv(ParametricEnv):
         >>> env = ReactionDiffusionEnv(batch_size=[4], seed=0)
         >>> td = env.rollout(3)
         >>> td["next", "observation"].shape, td["params"].shape
-        (torch.Size([4, 3, 33]), torch.Size([4, 3, 2]))
+        (torch.Size([4, 3, 17]), torch.Size([4, 3, 2]))
     """
 
     param_names = ("lam", "c")
@@ -115,7 +115,7 @@ class ReactionDiffusionEnv(ParametricEnv):
         c_range: tuple[float, float] = (0.0, 1.0),
         diffusion: float = 0.1,
         length: float = 2 * math.pi,
-        n_points: int = 32,
+        n_points: int = 16,
         n_actuators: int = 4,
         actuator_width: float = 0.5,
         actuator_gain: float = 3.0,

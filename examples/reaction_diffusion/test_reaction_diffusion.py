@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import doctest
+import importlib
+
 import numpy as np
 import pytest
 import torch
@@ -35,7 +38,7 @@ def test_exact_step_matches_solve_ivp_on_the_semi_discrete_ode():
 
 
 def test_the_operator_has_the_central_difference_spectrum_and_unstable_waves():
-    n, length, diffusion = 32, 2 * np.pi, 0.1
+    n, length, diffusion = 16, 2 * np.pi, 0.1
     h = length / n
     lam, c = 0.45, 0.7
     lam_t, c_t = torch.tensor(lam, dtype=torch.float64), torch.tensor(c, dtype=torch.float64)
@@ -129,3 +132,10 @@ def test_check_env_specs_and_the_contract():
 def test_bad_arguments_are_one_line_value_errors(kwargs, message):
     with pytest.raises(ValueError, match=message):
         ReactionDiffusionEnv(batch_size=[1], **kwargs)
+
+
+@pytest.mark.parametrize("module", ["reaction_diffusion", "lqr"])
+def test_docstring_examples_run(module):
+    flags = doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE
+    result = doctest.testmod(importlib.import_module(module), optionflags=flags)
+    assert result.attempted > 0 and result.failed == 0

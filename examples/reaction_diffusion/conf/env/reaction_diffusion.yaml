@@ -6,7 +6,7 @@ system: reaction_diffusion.ReactionDiffusionEnv
 lam_range: [0.2, 0.6]
 c_range: [0.0, 1.0]
 diffusion: 0.1
-n_points: 32
+n_points: 16
 n_actuators: 4
 actuator_width: 0.5
 actuator_gain: 3.0
