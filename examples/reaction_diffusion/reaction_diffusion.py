@@ -65,7 +65,8 @@ def zero_order_hold(A: torch.Tensor, B: torch.Tensor, dt: float) -> tuple[torch.
     batched over the leading dimensions of ``A`` (``B`` broadcasts).
 
     Example:
-        >>> A_d, B_d = zero_order_hold(torch.tensor([[[-1.0]]]), torch.tensor([[1.0]]), 1.0)
+        >>> A, B = torch.tensor([[[-1.0]]], dtype=torch.float64), torch.tensor([[1.0]], dtype=torch.float64)
+        >>> A_d, B_d = zero_order_hold(A, B, 1.0)
         >>> round(float(A_d), 6), round(float(B_d), 6)  # e^-1 and 1 - e^-1
         (0.367879, 0.632121)
     """

@@ -45,7 +45,8 @@ def test_the_operator_has_the_central_difference_spectrum_and_unstable_waves():
     A = rd_operator(lam_t, c_t, n_points=n, length=length, diffusion=diffusion).numpy()
     theta = 2 * np.pi * np.arange(n) / n  # k h for the grid's wavenumbers
     expected = lam - diffusion * (2 - 2 * np.cos(theta)) / h**2 - 1j * c * np.sin(theta) / h
-    assert np.allclose(np.sort_complex(np.linalg.eigvals(A)), np.sort_complex(expected), atol=1e-9)
+    distance = np.abs(np.linalg.eigvals(A)[:, None] - expected[None, :])
+    assert distance.min(0).max() < 1e-9 and distance.min(1).max() < 1e-9  # the same set, each found
     # The longest waves (k = 1) grow without control over the whole training range: lam > D k^2.
     growth_k1 = 0.2 - diffusion * (2 - 2 * np.cos(theta[1])) / h**2
     assert growth_k1 > 0
