@@ -166,6 +166,9 @@ def map_axes(env_cfg: Mapping[str, Any]) -> tuple[GridAxis, GridAxis]:
     if cls.map_axes is not None:
         return tuple(GridAxis(str(name), float(low), float(high)) for name, low, high in cls.map_axes)  # type: ignore[return-value]
     env = make_env(env_cfg, batch_size=1, seed=0)
+    missing = [name for name in env.param_names[:2] if not hasattr(env, f"{name}_range")]
+    if missing:
+        raise ValueError(f"{cls.__name__} declares no map_axes and has no {missing[0]}_range to map over")
     return tuple(GridAxis(name, *map(float, getattr(env, f"{name}_range"))) for name in env.param_names[:2])  # type: ignore[return-value]
 
 

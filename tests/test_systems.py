@@ -59,9 +59,16 @@ def test_the_defaults_read_from_the_classes_are_the_published_ones():
     assert DEFAULT_MPC["ks"].horizon == 40 and DEFAULT_MPC["gyre"].candidates == 1024
 
 
+class PlainKS(KSEnv):
+    system_name = None
+    map_axes = None
+
+
 def test_a_class_without_map_axes_maps_its_first_two_parameters_over_their_training_ranges():
-    axes = map_axes({"system": f"{__name__}.FixedGyre", "target_range": [[0.2, 0.4], [0.3, 0.5]]})
-    assert axes == (GridAxis("x_target", 0.2, 0.4), GridAxis("y_target", 0.3, 0.5))
+    axes = map_axes({"system": f"{__name__}.PlainKS", "nu_range": [0.1, 0.2], "burn_in": 0.0})
+    assert axes == (GridAxis("y_ref", -3.0, 3.0), GridAxis("nu", 0.1, 0.2))
+    with pytest.raises(ValueError, match="FixedGyre declares no map_axes and has no x_target_range to map over"):
+        map_axes({"system": f"{__name__}.FixedGyre"})
 
 
 def test_a_class_without_a_planning_model_says_so():
