@@ -40,7 +40,7 @@ from omegaconf import MISSING, OmegaConf
 from omegaconf.errors import ConfigKeyError, OmegaConfBaseException, ValidationError
 
 from hyperrl.agents import AgentConfig
-from hyperrl.envs import SYSTEMS, resolve_system
+from hyperrl.envs import SYSTEMS
 from hyperrl.trainer import Protocol
 
 __all__ = [
@@ -183,6 +183,8 @@ def check_env_config(env_cfg: Mapping[str, Any]) -> None:
         ...     print(err)
         env.A_range[1]=x: expected a number (float), got 'x' (str)
     """
+    from hyperrl.envs.factory import resolve_system  # imported here: keeps this module's import block as it was
+
     system = env_cfg.get("system")
     if system in ENV_SCHEMAS:
         return
