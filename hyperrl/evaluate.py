@@ -1,12 +1,17 @@
 """Generalization maps and rollout figures of trained policies.
 
     python -m hyperrl.evaluate RUN... --out DIR [--cells N] [--episodes-per-cell K] [--seed S] [--max-steps T]
+        [--params true|nominal|noisy:SIGMA|sysid|learned:PATH] [--window W] [--every K]
 
 RUN is a run folder (``actor.pt`` or ``checkpoint.pt`` beside ``config.yaml``) or a folder of runs, all of one
 env. Writes ``DIR/generalization.csv`` (one row per run and grid cell), one heatmap per run (``maps/``), the
 mean map over seeds of each agent, the difference maps ``hyperl - <agent>`` (and ``hyperl_sac - sac``), and
 the paper's rollout figures (KS controlled solutions, or gyre trajectories over the FTLE field with their cost
-curves).
+curves). ``--params`` chooses what the policies see as mu (:mod:`hyperrl.estimation`; the dynamics always run
+with the true mu): the true values (default), the nominal centre of the training range, the truth plus noise
+of ``SIGMA`` range widths drawn once per episode, or an online estimate (system identification over the last
+``--window`` steps, or a learned estimator file), re-estimated every ``--every`` steps; the CSV's
+``params_source`` column records it.
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ from omegaconf import OmegaConf  # noqa: E402
 from tqdm.auto import tqdm  # noqa: E402
 
 from hyperrl.cli import OneLineArgumentParser, UsageError, fail  # noqa: E402
+from hyperrl.estimation import make_params_transform, parse_params_source  # noqa: E402
 from hyperrl.evaluation import DEFAULT_AXES, DEFAULT_EPISODES_PER_CELL, GridAxis, evaluate_grid, grid_values  # noqa: E402
 from hyperrl.plots import (  # noqa: E402
     cost_curves_figure,
@@ -140,7 +146,18 @@ def _parse(argv: list[str] | None):
     # shares the two cores of a small machine (README, Decisions).
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
     parser.add_argument("--no-rollouts", action="store_true", help="skip the rollout figures")
+    parser.add_argument(
+        "--params", default="true", help="what the policies see as mu: true|nominal|noisy:SIGMA|sysid|learned:PATH"
+    )
+    parser.add_argument("--window", type=int, default=20, help="steps the system identification fits (20)")
+    parser.add_argument("--every", type=int, default=20, help="steps between two estimates (20)")
     args = parser.parse_args(argv)
+    try:
+        args.params_spec = parse_params_source(args.params)
+    except ValueError as err:
+        raise UsageError(f"--params: {err}") from None
+    if args.window < 2 or args.every < 1:
+        raise UsageError(f"--window must be >= 2 and --every >= 1, got {args.window} and {args.every}")
     if args.cells < 1:
         raise UsageError(f"--cells must be >= 1, got {args.cells}: the grid would be empty")
     for name in ("episodes_per_cell", "max_steps", "threads"):
@@ -169,6 +186,10 @@ def _prepare(args) -> tuple[list[EvaluatedRun], tuple[GridAxis, GridAxis], int]:
         for axis, override in zip(axes, (args.axis_1, args.axis_2), strict=True)
     )
     episodes = args.episodes_per_cell or DEFAULT_EPISODES_PER_CELL[system]
+    try:
+        args.params_spec.check_env(runs[0].env_cfg)
+    except ValueError as err:
+        raise UsageError(f"--params: {err}") from None
     return runs, axes, episodes  # type: ignore[return-value]
 
 
@@ -179,7 +200,17 @@ def _maps_by_agent(runs: list[EvaluatedRun]) -> dict[str, np.ndarray]:
     return {agent: np.mean(maps, axis=0) for agent, maps in sorted(by_agent.items())}
 
 
-def _figures(runs: list[EvaluatedRun], axes, values, out: Path, rollouts: bool, max_steps: int | None) -> None:
+def _transform_factory(args, env_cfg):
+    """A builder of fresh transforms of ``--params`` (``None`` for the true mu)."""
+    if args.params_spec.kind == "true":
+        return None
+    spec, window, every, seed = args.params_spec, args.window, args.every, args.seed
+    return lambda: make_params_transform(spec, env_cfg, window=window, every=every, seed=seed)
+
+
+def _figures(
+    runs: list[EvaluatedRun], axes, values, out: Path, rollouts: bool, max_steps: int | None, transform=None
+) -> None:
     env_cfg, env_name = runs[0].env_cfg, runs[0].env_cfg.get("name", "env")
     axis_1, axis_2 = ((a.name, v.numpy()) for a, v in zip(axes, values, strict=True))
     box = _training_box(env_cfg, axes)
@@ -212,12 +243,14 @@ def _figures(runs: list[EvaluatedRun], axes, values, out: Path, rollouts: bool, 
     for run in sorted(runs, key=lambda r: (r.agent, r.seed)):
         first_seed.setdefault(run.agent, run.policy)
     if env_cfg["system"] == "ks":
-        data = ks_controlled_rollouts(env_cfg, first_seed, nu=0.25, y_ref=-1.0, max_steps=max_steps)
+        data = ks_controlled_rollouts(
+            env_cfg, first_seed, nu=0.25, y_ref=-1.0, max_steps=max_steps, transform=transform
+        )
         _save(ks_controlled_figure(data, env_cfg), out / f"ks_controlled_{env_name}.png")
         _save(cost_curves_figure({k: v[None] for k, v in data.items()}, f"{env_name}: nu = 0.25, y_ref = -1"),
               out / f"costs_{env_name}.png")  # fmt: skip
     else:
-        data = gyre_rollouts(env_cfg, first_seed, max_steps=max_steps)
+        data = gyre_rollouts(env_cfg, first_seed, max_steps=max_steps, transform=transform)
         _save(
             gyre_trajectories_figure(data, float(env_cfg.get("eps", 0.25))), out / f"gyre_trajectories_{env_name}.png"
         )
@@ -255,9 +288,14 @@ def main(argv: list[str] | None = None) -> int:
     box = _training_box(runs[0].env_cfg, axes)
     rows: list[list[Any]] = []
     timings: list[dict[str, Any]] = []
+    make_transform = _transform_factory(args, runs[0].env_cfg)
+    source = args.params_spec.label
     for run in tqdm(runs, desc="grids", unit="run"):
         start, cpu = time.perf_counter(), time.process_time()
-        run.grid = evaluate_grid(run.env_cfg, run.policy, grid, episodes, seed=args.seed, max_steps=args.max_steps)
+        run.grid = evaluate_grid(
+            run.env_cfg, run.policy, grid, episodes, seed=args.seed, max_steps=args.max_steps,
+            transform=make_transform() if make_transform is not None else None,
+        )  # fmt: skip
         timings.append(
             {"run": str(run.path), "agent": run.agent, "seed": run.seed,
              "seconds": round(time.perf_counter() - start, 2), "cpu_seconds": round(time.process_time() - cpu, 2)}
@@ -269,11 +307,13 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(
                 [run.env_cfg.get("name"), run.agent, run.seed, f"{v1[i, j]:.6g}", f"{v2[i, j]:.6g}",
                  f"{float(run.grid['return_mean'][i, j]):.6g}", f"{float(run.grid['return_std'][i, j]):.6g}",
-                 episodes, bool(inside[i, j]), str(run.path)]
+                 episodes, bool(inside[i, j]), str(run.path), source]
             )  # fmt: skip
     args.out.mkdir(parents=True, exist_ok=True)
-    _figures(runs, axes, values, args.out, rollouts=not args.no_rollouts, max_steps=args.max_steps)
-    header = ["env", "agent", "seed", axes[0].name, axes[1].name, *COLUMNS_AFTER_AXES, "run"]
+    _figures(
+        runs, axes, values, args.out, rollouts=not args.no_rollouts, max_steps=args.max_steps, transform=make_transform
+    )
+    header = ["env", "agent", "seed", axes[0].name, axes[1].name, *COLUMNS_AFTER_AXES, "run", "params_source"]
     _write_csv(args.out / "generalization.csv", header, rows)
     settings = {
         "cells": args.cells,
@@ -281,6 +321,9 @@ def main(argv: list[str] | None = None) -> int:
         "seed": args.seed,
         "max_steps": args.max_steps,
         "axes": [vars(a) for a in axes],
+        "params_source": source,
+        "window": args.window if args.params_spec.kind == "sysid" else None,
+        "every": args.every if args.params_spec.kind in ("sysid", "learned") else None,
         "torch_threads": torch.get_num_threads(),
         "grids": timings,
     }

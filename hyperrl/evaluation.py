@@ -15,7 +15,7 @@ from typing import Any
 import torch
 from omegaconf import OmegaConf
 from tensordict import TensorDict, TensorDictBase
-from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
+from torchrl.envs import EnvBase, ExplorationType, Transform, TransformedEnv, set_exploration_type
 
 from hyperrl.envs import make_env
 from hyperrl.policy import load_policy
@@ -177,6 +177,7 @@ def evaluate_grid(
     seed: int,
     device: torch.device | str = "cpu",
     max_steps: int | None = None,
+    transform: Transform | None = None,
 ) -> TensorDict:
     """Evaluate ``policy`` on every cell of ``grid`` (``{param name: values}``, a product of two axes).
 
@@ -184,7 +185,9 @@ def evaluate_grid(
     parameters given through ``reset(td)``. The parameters not on the grid (the gyre's target) and the
     initial states are drawn per episode index from ``seed`` and shared by all cells
     (:meth:`~hyperrl.envs.ParametricEnv.shared_starts`), so every policy and every cell faces the same
-    episodes (of ``max_steps`` steps, the env's own length by default). Returns a TensorDict of batch
+    episodes (of ``max_steps`` steps, the env's own length by default). A ``transform`` (fresh: it is appended
+    to this call's env) changes what the policy sees, e.g. :class:`hyperrl.estimation.NoisyParams`; the starts
+    stay those of the bare env. Returns a TensorDict of batch
     ``(n_axis1, n_axis2)`` with ``return_mean``, ``return_std``, ``state_cost_mean``, ``length_mean``,
     ``returns`` ``(..., episodes)`` and the axis values.
 
@@ -204,6 +207,8 @@ def evaluate_grid(
         raise ValueError(f"the grid is empty: {name_1} has {shape[0]} values, {name_2} has {shape[1]}")
     n_cells = shape[0] * shape[1]
     env = make_env(env_cfg, batch_size=n_cells * episodes_per_cell, seed=seed, device=device, max_steps=max_steps)
+    if transform is not None:
+        env = TransformedEnv(env, transform)
     names = list(env.param_names)
     for name in (name_1, name_2):
         if name not in names:

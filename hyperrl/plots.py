@@ -7,7 +7,7 @@ Functions that roll out policies return the data as well as the figure, so a use
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import matplotlib.pyplot as plt
@@ -16,6 +16,7 @@ import torch
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 from tensordict import TensorDict
+from torchrl.envs import Transform, TransformedEnv
 
 from hyperrl.dynamics import KSSolver, ftle_field
 from hyperrl.envs import make_env
@@ -97,7 +98,9 @@ def ftle_fields_figure(
 
 
 # ---------------------------------------------------------------------------- controlled rollouts
-def _rollout(env, policy, start: TensorDict, record_state: bool) -> TensorDict:
+def _rollout(env, policy, start: TensorDict, record_state: bool, transform=None) -> TensorDict:
+    if transform is not None:  # a fresh transform per policy: every policy sees the same noise draws
+        env = TransformedEnv(env, transform())
     if not record_state:
         return rollout_from(env, policy, start)
     # The state before each action (the one the step's state cost measures): the start, then after each step.
@@ -116,15 +119,21 @@ def ks_controlled_rollouts(
     y_ref: float = -1.0,
     seed: int = 0,
     max_steps: int | None = None,
+    transform: Callable[[], Transform] | None = None,
 ) -> dict[str, TensorDict]:
     """One KS episode per policy at ``(nu, y_ref)``, all from the same initial state.
+
+    ``transform`` builds what each policy's env is wrapped in (e.g. a :mod:`hyperrl.estimation` source of mu).
 
     Each rollout holds the env's keys plus ``full_state`` ``(T, n_points)``, the whole KS state before each action.
     """
     env = make_env(env_cfg, batch_size=1, seed=seed, max_steps=max_steps)
     params = torch.tensor([[[y_ref, nu]]], dtype=torch.float64)
     start = env.shared_starts(params).reshape(-1)
-    return {name: _rollout(env, policy, start, record_state=True)[0] for name, policy in policies.items()}
+    return {
+        name: _rollout(env, policy, start, record_state=True, transform=transform)[0]
+        for name, policy in policies.items()
+    }
 
 
 def ks_controlled_figure(rollouts: Mapping[str, TensorDict], env_cfg: Mapping[str, Any]) -> Figure:
@@ -170,13 +179,19 @@ def gyre_rollouts(
     pairs: Sequence[tuple[float, float]] = PAPER_GYRE_PAIRS,
     seed: int = 0,
     max_steps: int | None = None,
+    transform: Callable[[], Transform] | None = None,
 ) -> dict[str, TensorDict]:
-    """One gyre episode per ``(A, omega)`` pair and policy, all pairs with the same start and target."""
+    """One gyre episode per ``(A, omega)`` pair and policy, all pairs with the same start and target.
+
+    ``transform`` builds what each policy's env is wrapped in (e.g. a :mod:`hyperrl.estimation` source of mu).
+    """
     env = make_env(env_cfg, batch_size=len(pairs), seed=seed, max_steps=max_steps)
     params = torch.full((len(pairs), 1, env.params_dim), math.nan, dtype=torch.float64)
     params[:, 0, 2:] = torch.tensor(pairs, dtype=torch.float64)
     start = env.shared_starts(params).reshape(-1)
-    return {name: _rollout(env, policy, start, record_state=False) for name, policy in policies.items()}
+    return {
+        name: _rollout(env, policy, start, record_state=False, transform=transform) for name, policy in policies.items()
+    }
 
 
 def _first_episode(rollout: TensorDict) -> int:

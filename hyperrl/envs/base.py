@@ -29,6 +29,8 @@ class ParametricEnv(EnvBase):
     params_dim: int
     action_dim: int
     param_names: tuple[str, ...]
+    #: The entries of ``param_names`` that are properties of the plant (unknown in practice), not of the task.
+    physical_params: tuple[str, ...] = ()
 
     def __init__(
         self,

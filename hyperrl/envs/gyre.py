@@ -36,6 +36,7 @@ class GyreEnv(ParametricEnv):
     """
 
     param_names = ("x_target", "y_target", "A", "omega")
+    physical_params = ("A", "omega")
     params_dim = 4
     obs_dim = 3
     action_dim = 2

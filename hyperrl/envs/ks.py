@@ -40,6 +40,7 @@ class KSEnv(ParametricEnv):
     """
 
     param_names = ("y_ref", "nu")
+    physical_params = ("nu",)
     params_dim = 2
     # ``frame_skip`` is implemented in :meth:`_step` (``solver.advance(..., frame_skip)``). Without this
     # flag torchrl >= 0.15 sees ``self.frame_skip > 1`` and wraps the env in a FrameSkipTransform,
