@@ -207,6 +207,9 @@ class TrainSchema:
     device: str = "auto"
     torch_threads: int | None = 1  # null or 0: torch's default
     precision: str = "fp32"  # fp32 | bf16 | bf16-matmul (hyperrl.nets.precision; checked by the trainer)
+    # what the policy sees as mu while training: true | nominal | noisy:SIGMA | sysid | learned:PATH
+    # (hyperrl.estimation; checked by the trainer). true leaves the run exactly as before the option.
+    params_source: str = "true"
     resume: Any = False  # true | false | auto (checked by the trainer: OmegaConf has no bool-or-str type)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     collector: CollectorConfig = field(default_factory=CollectorConfig)

@@ -205,6 +205,8 @@ def _transform_factory(args, env_cfg):
     if args.params_spec.kind == "true":
         return None
     spec, window, every, seed = args.params_spec, args.window, args.every, args.seed
+    if args.max_steps is not None:  # the gyre's observation holds k / max_steps: the estimator must know it
+        env_cfg = {**env_cfg, "max_steps": args.max_steps}
     return lambda: make_params_transform(spec, env_cfg, window=window, every=every, seed=seed)
 
 

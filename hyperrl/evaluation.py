@@ -81,9 +81,11 @@ def rollout_from(env: EnvBase, policy, start: TensorDictBase, callback=None) -> 
     ``start`` holds what the reset takes (``params``, ``state``); ``callback(env, td)`` runs after each step
     but the last, as in ``env.rollout``.
     """
+    # A copy: a reset returns (and the rollout then writes into) the TensorDict it is given, and a transformed
+    # env would leave its rewritten params in it for the next rollout from the same start to read.
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         return env.rollout(
-            env.max_steps, policy, auto_reset=False, tensordict=env.reset(start), break_when_any_done=False,
+            env.max_steps, policy, auto_reset=False, tensordict=env.reset(start.clone()), break_when_any_done=False,
             callback=callback,
         )  # fmt: skip
 

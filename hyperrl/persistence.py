@@ -241,6 +241,8 @@ def same_run(previous: dict[str, Any], current: dict[str, Any]) -> bool:
         return False
     if previous.get("precision", "fp32") != current.get("precision", "fp32"):
         return False
+    if str(previous.get("params_source", "true")) != str(current.get("params_source", "true")):
+        return False
     for section in ("env", "agent", "protocol"):
         old, new = previous.get(section) or {}, current.get(section) or {}
         if any(old[k] != new[k] for k in old.keys() & new.keys()) or old.get("name") != new.get("name"):

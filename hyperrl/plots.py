@@ -104,7 +104,7 @@ def _rollout(env, policy, start: TensorDict, record_state: bool, transform=None)
     if not record_state:
         return rollout_from(env, policy, start)
     # The state before each action (the one the step's state cost measures): the start, then after each step.
-    env.reset(start)
+    env.reset(start.clone())
     states: list[torch.Tensor] = [env.state]
     rollout = rollout_from(env, policy, start, callback=lambda e, td: states.append(e.state))
     rollout.set("full_state", torch.stack(states[: rollout.shape[-1]], dim=rollout.ndim - 1))

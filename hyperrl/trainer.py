@@ -31,12 +31,14 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.data import TensorDictReplayBuffer
+from torchrl.envs import TransformedEnv
 
 from hyperrl.agents import AGENTS, Agent, Optimizers, build_agent, env_dims
 from hyperrl.collection import BUFFER_KEYS, make_collector, make_replay_buffer, reset_if_mid_episode
 from hyperrl.dynamics._checks import resolve_device
 from hyperrl.envs import SYSTEMS, ParametricEnv
 from hyperrl.envs import make_env as _make_env
+from hyperrl.estimation import make_params_transform, parse_params_source
 from hyperrl.evaluation import episode_sums, eval_seed, evaluate
 from hyperrl.loggers import WANDB_MODES, ProgressBar, WandbRun, check_wandb_mode
 from hyperrl.nets.precision import check_precision, precision_scope
@@ -216,6 +218,10 @@ def prepare_run(cfg: DictConfig | Mapping[str, Any], run_dir: Path) -> Run:
         precision = check_precision(config.get("precision", "fp32"))
     except ValueError as err:
         raise ConfigError(str(err)) from None
+    try:
+        parse_params_source(str(config.get("params_source", "true")))
+    except ValueError as err:
+        raise ConfigError(f"params_source: {err}") from None
     run = Run(config, run_dir, device, agent_name, agent_cfg, protocol, precision, int(config.get("seed", 0)), False)
     resume = config.get("resume", False)
     if resume not in (True, False, "auto"):
@@ -258,10 +264,34 @@ def build_envs_and_agent(run: Run) -> tuple[ParametricEnv, ParametricEnv, Agent]
             for n, seed in ((protocol.n_envs, run.seed), (protocol.eval_episodes, run.eval_seed))
         )
         agent = build_agent(run.agent_name, env, run.agent_cfg, device=run.device, precision=run.precision)
+        env, eval_env = with_params_source(run, env, eval_env)
     except ValueError as err:
         raise ConfigError(str(err)) from None
     protocol.validate(episode_steps=env.max_steps, policy_delay=int(agent.config.policy_delay))
     return env, eval_env, agent
+
+
+def _two_stage(run: Run) -> bool:
+    return str(run.config.get("params_source", "true")) != "true"
+
+
+def with_params_source(run: Run, env: ParametricEnv, eval_env: ParametricEnv) -> tuple[Any, Any]:
+    """The training and evaluation envs wrapped in the ``params_source`` transform (as they are for ``true``).
+
+    Two-stage training: the policy learns from what it would see in deployment (noisy or estimated mu); the
+    dynamics, the rewards and the replay buffer's ``true_params`` keep the true mu. The noise of the
+    evaluation env has its own seed (the evaluation seed), that of the training env the run's.
+    """
+    source = str(run.config.get("params_source", "true"))
+    if source == "true":
+        return env, eval_env
+    spec = parse_params_source(source)
+    env_cfg = run.config["env"]
+    wrapped = (
+        TransformedEnv(base, make_params_transform(spec, env_cfg, seed=seed, starts=False))
+        for base, seed in ((env, run.seed), (eval_env, run.eval_seed))
+    )
+    return tuple(wrapped)  # type: ignore[return-value]
 
 
 def open_checkpoint(run: Run) -> dict[str, Any] | None:
@@ -516,6 +546,7 @@ def save_checkpoint(run: Run, pieces: Pieces) -> None:
         seed=run.seed,
         episodes=pieces.progress.episodes,
         precision=run.precision,
+        **({"params_source": str(run.config["params_source"])} if _two_stage(run) else {}),
     )
     save_policy(record, run.run_dir / POLICY_FILE)
     write_checkpoint(

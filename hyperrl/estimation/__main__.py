@@ -1,0 +1,384 @@
+"""``python -m hyperrl.estimation fit|accuracy|robustness``: train an estimator, measure it, measure the policies.
+
+    python -m hyperrl.estimation fit --env gyre_param --window 20 --out DIR [--policy RUN] [--episodes N] [--epochs E]
+    python -m hyperrl.estimation accuracy --env gyre_param --windows 5 10 20 --out DIR [--learned PATH...]
+    python -m hyperrl.estimation robustness RUN... --out DIR [--sigmas 0 0.05 0.1 0.2 0.5] [--sources ...]
+
+``--env`` is a name of ``conf/env/`` or an env yaml. Bad input is one line ``error: ...`` and exit code 2,
+before any work.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import os
+import sys
+import time
+from collections import defaultdict
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")  # a command-line tool writes files; it never opens windows
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from omegaconf import OmegaConf  # noqa: E402
+from torchrl.envs import TransformedEnv  # noqa: E402
+from tqdm.auto import tqdm  # noqa: E402
+
+from hyperrl.cli import OneLineArgumentParser, UsageError, fail  # noqa: E402
+from hyperrl.envs import SYSTEMS, make_env  # noqa: E402
+from hyperrl.estimation.common import DEFAULT_MARGIN, physical_index, training_ranges, widened_config  # noqa: E402
+from hyperrl.estimation.learned import ESTIMATOR_FILE, LearnedEstimator, fit_estimator, simulate_windows  # noqa: E402
+from hyperrl.estimation.sources import EstimatedParams  # noqa: E402
+from hyperrl.estimation.spec import ParamsSpec, make_params_transform, parse_params_source  # noqa: E402
+from hyperrl.estimation.sysid import SystemIdentification  # noqa: E402
+from hyperrl.evaluation import rollout_from, rollout_returns  # noqa: E402
+from hyperrl.policy import POLICY_FILE, load_policy  # noqa: E402
+
+log = logging.getLogger("hyperrl.estimation")
+CONF_ENV = Path(__file__).resolve().parents[2] / "conf" / "env"
+ROBUSTNESS_COLUMNS = [
+    "env", "agent", "seed", "params_source", "sigma", "return_mean", "return_std", "episodes", "in_training_range",
+]  # fmt: skip
+REFERENCE_AGENT = "td3_nomu"
+
+
+# ---------------------------------------------------------------------------- shared helpers
+def load_env_config(name: str) -> dict[str, Any]:
+    """``conf/env/<name>.yaml`` or the yaml at ``name``, without its Hydra ``defaults``; checked by building it."""
+    path = Path(name) if name.endswith((".yaml", ".yml")) else CONF_ENV / f"{name}.yaml"
+    if not path.is_file():
+        known = sorted(p.stem for p in CONF_ENV.glob("*.yaml"))
+        raise UsageError(f"unknown env {name!r}: no {path}; known envs: {', '.join(known)}")
+    cfg = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+    cfg.pop("defaults", None)
+    if cfg.get("system") not in SYSTEMS:
+        raise UsageError(f"{path}: unknown system {cfg.get('system')!r}")
+    try:
+        make_env(cfg, batch_size=1, seed=0)
+    except ValueError as err:
+        raise UsageError(f"{path}: {err}") from None
+    return cfg
+
+
+def _write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(header)
+        writer.writerows(rows)
+    os.replace(tmp, path)
+
+
+def _save(fig, path: Path) -> None:
+    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def _positive(value: int | None, name: str, least: int = 1) -> None:
+    if value is not None and value < least:
+        raise UsageError(f"--{name} must be >= {least}, got {value}")
+
+
+# ---------------------------------------------------------------------------- fit
+def _fit(args) -> int:
+    env_cfg = load_env_config(args.env)
+    _positive(args.window, "window")
+    _positive(args.episodes, "episodes", 2)
+    _positive(args.epochs, "epochs")
+    policy = None
+    if args.policy is not None:
+        try:
+            policy = load_policy(args.policy)
+        except (OSError, ValueError, RuntimeError, KeyError) as err:
+            raise UsageError(f"--policy {args.policy}: cannot load its policy ({err})") from None
+        if policy.record["env"].get("system") != env_cfg["system"]:
+            raise UsageError(f"--policy {args.policy} is a policy of another system")
+    if args.out.exists() and not args.out.is_dir():
+        raise UsageError(f"--out {args.out} exists and is not a folder")
+    torch.set_num_threads(args.threads)
+    start = time.perf_counter()
+    estimator = fit_estimator(
+        env_cfg, args.window, episodes=args.episodes, epochs=args.epochs, hidden=tuple(args.hidden),
+        policy=policy, policy_name=None if args.policy is None else str(args.policy), seed=args.seed,
+        max_steps=args.max_steps, margin=args.margin,
+    )  # fmt: skip
+    estimator.info["seconds"] = round(time.perf_counter() - start, 1)
+    args.out.mkdir(parents=True, exist_ok=True)
+    estimator.save(args.out / ESTIMATOR_FILE)
+    log.info("wrote %s (held-out MAE %s, %.0f s)", args.out / ESTIMATOR_FILE, estimator.info["validation_mae"],
+             estimator.info["seconds"])  # fmt: skip
+    return 0
+
+
+# ---------------------------------------------------------------------------- accuracy
+def _accuracy_rows(env_cfg, name: str, estimator, data, inside, seconds_per_estimate):
+    env = make_env(env_cfg, batch_size=1, seed=0)
+    index, ranges = physical_index(env), training_ranges(env)
+    from tensordict import TensorDict
+
+    window = data["observation"].shape[1]
+    td = TensorDict(
+        {"observation": data["observation"], "action": data["action"],
+         "params": data["params"][:, None].expand(-1, window, -1)},
+        batch_size=data["observation"].shape[:2],
+    )  # fmt: skip
+    start = time.perf_counter()
+    estimate = estimator.estimate(td)[:, index].double() if estimator is not None else None
+    seconds = (time.perf_counter() - start) / len(td)
+    truth = data["params"][:, index].double()
+    if estimate is None:  # the nominal reference
+        estimate = ranges.mean(-1).expand_as(truth)
+    error = (estimate - truth).abs()
+    rows = []
+    for j, param in enumerate(env.physical_params):
+        for flag in (True, False):
+            rows_ = inside == flag
+            if rows_.any():
+                e = error[rows_, j]
+                rows.append(
+                    [env_cfg["name"], name, window, param, flag, f"{float(e.mean()):.6g}",
+                     f"{float(e.pow(2).mean().sqrt()):.6g}", f"{float(e.mean() / (ranges[j, 1] - ranges[j, 0])):.6g}",
+                     int(rows_.sum()), f"{seconds_per_estimate or seconds:.3g}"]
+                )  # fmt: skip
+    return rows
+
+
+def _with_max_steps(env_cfg: dict[str, Any], max_steps: int | None) -> dict[str, Any]:
+    # The gyre's observation holds k / max_steps: an estimator must know the episode length its env has.
+    return env_cfg if max_steps is None else {**env_cfg, "max_steps": int(max_steps)}
+
+
+def _accuracy(args) -> int:
+    env_cfg = _with_max_steps(load_env_config(args.env), args.max_steps)
+    for w in args.windows:
+        _positive(w, "windows", 2)
+    _positive(args.episodes, "episodes", 2)
+    learned = []
+    for path in args.learned or []:
+        try:
+            learned.append(LearnedEstimator.load(path))
+        except (OSError, ValueError) as err:
+            raise UsageError(str(err)) from None
+    torch.set_num_threads(args.threads)
+    rows = []
+    windows = sorted(set(args.windows) | {e.window for e in learned})
+    for window in tqdm(windows, desc="windows", unit="window"):
+        data = simulate_windows(
+            env_cfg, window, args.episodes, seed=args.seed, margin=DEFAULT_MARGIN, windows_per_episode=1,
+            max_steps=args.max_steps,
+        )  # fmt: skip
+        env = make_env(env_cfg, batch_size=1, seed=0)
+        truth, ranges = data["params"][:, physical_index(env)].double(), training_ranges(env)
+        inside = ((truth >= ranges[:, 0]) & (truth <= ranges[:, 1])).all(-1)
+        rows += _accuracy_rows(env_cfg, "nominal", None, data, inside, 0.0)
+        if window in args.windows:
+            sysid = SystemIdentification(env_cfg, iterations=args.iterations, starts=args.starts)
+            rows += _accuracy_rows(env_cfg, "sysid", sysid, data, inside, None)
+        for estimator in learned:
+            if estimator.window == window:
+                rows += _accuracy_rows(env_cfg, "learned", estimator, data, inside, None)
+    args.out.mkdir(parents=True, exist_ok=True)
+    header = ["env", "estimator", "window", "param", "in_training_range", "mae", "rmse", "mae_over_width",
+              "windows", "seconds_per_estimate"]  # fmt: skip
+    _write_csv(args.out / f"accuracy_{env_cfg['name']}.csv", header, rows)
+    for row in rows:
+        log.info("%s", ",".join(str(v) for v in row))
+    return 0
+
+
+# ---------------------------------------------------------------------------- robustness
+def _find_runs(paths: Sequence[Path]) -> list[Path]:
+    found = []
+    for path in paths:
+        if not path.exists():
+            raise UsageError(f"{path} does not exist")
+        if (path / POLICY_FILE).exists():
+            found.append(path)
+            continue
+        below = sorted(p.parent for p in path.rglob(POLICY_FILE)) if path.is_dir() else []
+        if not below:
+            raise UsageError(f"{path} holds no {POLICY_FILE}")
+        found += below
+    return list(dict.fromkeys(found))
+
+
+def _sources(args) -> list[ParamsSpec]:
+    texts = ["true", *(f"noisy:{s:g}" for s in args.sigmas if s != 0), *(args.sources or [])]
+    if any(s < 0 for s in args.sigmas):
+        raise UsageError(f"--sigmas must be >= 0, got {args.sigmas}")
+    specs = []
+    for text in dict.fromkeys(texts):
+        try:
+            specs.append(parse_params_source(text))
+        except ValueError as err:
+            raise UsageError(f"--sources: {err}") from None
+    return specs
+
+
+def _robustness(args) -> int:
+    _positive(args.episodes, "episodes")
+    specs = _sources(args)
+    runs = _find_runs(args.runs)
+    configs = {run: OmegaConf.to_container(OmegaConf.load(run / "config.yaml"), resolve=True) for run in runs}
+    envs = {c["env"]["name"] for c in configs.values()}
+    if len(envs) > 1:
+        raise UsageError(f"the runs are of different envs ({', '.join(sorted(envs))}); give one env's runs")
+    env_cfg = _with_max_steps(next(iter(configs.values()))["env"], args.max_steps)
+    for spec in specs:
+        try:
+            spec.check_env(env_cfg)
+        except ValueError as err:
+            raise UsageError(str(err)) from None
+    torch.set_num_threads(args.threads)
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    # The same episodes for every run and source: mu over the training range widened by the margin.
+    wide = make_env(widened_config(env_cfg, args.margin), batch_size=args.episodes, seed=args.seed,
+                    max_steps=args.max_steps)  # fmt: skip
+    nan = torch.full((1, args.episodes, wide.params_dim), float("nan"), dtype=torch.float64)
+    start = wide.shared_starts(nan).reshape(-1)
+    index, ranges = physical_index(wide), training_ranges(make_env(env_cfg, batch_size=1, seed=0))
+    truth = start["params"][:, index].double()
+    inside = ((truth >= ranges[:, 0]) & (truth <= ranges[:, 1])).all(-1)
+    rows, errors = [], {}
+    partial = out / "robustness.partial.jsonl"  # resumable: one line per (run, source) done
+    done = {}
+    if partial.exists():
+        for line in partial.read_text().splitlines():
+            item = json.loads(line)
+            done[(item["run"], item["source"])] = item
+    for run in tqdm(runs, desc="runs", unit="run"):
+        config = configs[run]
+        policy = load_policy(run)
+        for spec in specs:
+            key = (str(run), spec.label)
+            if key not in done:
+                returns, history = _rollout_under(env_cfg, policy, spec, start, args)
+                done[key] = {"run": str(run), "source": spec.label, "returns": returns.tolist()}
+                if history is not None and spec.label not in errors:
+                    error = (history.double() - truth).abs() / (ranges[:, 1] - ranges[:, 0])
+                    errors[spec.label] = error.mean(-1)  # (T, episodes): mean over the physical parameters
+                with open(partial, "a") as fh:
+                    fh.write(json.dumps(done[key]) + "\n")
+            returns = torch.tensor(done[key]["returns"], dtype=torch.float64)
+            for flag in (True, False):
+                r = returns[inside == flag]
+                if r.numel():
+                    rows.append(
+                        [env_cfg["name"], config["agent"]["name"], config["seed"], spec.label,
+                         spec.sigma if spec.kind == "noisy" else (0.0 if spec.kind == "true" else ""),
+                         f"{float(r.mean()):.6g}", f"{float(r.std(unbiased=False)):.6g}", r.numel(), flag]
+                    )  # fmt: skip
+    _write_csv(out / "robustness.csv", ROBUSTNESS_COLUMNS, rows)
+    _figures(rows, errors, out, env_cfg["name"])
+    partial.unlink(missing_ok=True)
+    log.info("wrote %s (%d runs x %d sources x %d episodes)", out / "robustness.csv", len(runs), len(specs),
+             args.episodes)  # fmt: skip
+    return 0
+
+
+def _rollout_under(env_cfg, policy, spec: ParamsSpec, start, args):
+    env = make_env(env_cfg, batch_size=args.episodes, seed=args.seed, max_steps=args.max_steps)
+    transform = make_params_transform(spec, env_cfg, window=args.window, every=args.every, seed=args.seed,
+                                      record=True)  # fmt: skip
+    if transform is not None:
+        env = TransformedEnv(env, transform)
+    rollout = rollout_from(env, policy, start)
+    history = None
+    if isinstance(transform, EstimatedParams) and transform.history:
+        history = torch.stack(transform.history)  # (T, episodes, n_physical)
+    return rollout_returns(rollout)["return"].double(), history
+
+
+def _figures(rows, errors, out: Path, env_name: str) -> None:
+    by = defaultdict(list)
+    reference = defaultdict(list)
+    for _env, agent, _seed, source, sigma, mean, _std, _n, inside in rows:
+        if agent == REFERENCE_AGENT and source == "true":
+            reference[inside].append(float(mean))
+        if source == "true" or source.startswith("noisy:"):
+            by[(agent, inside, float(sigma))].append(float(mean))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True, constrained_layout=True)
+    for ax, inside in zip(axes, (True, False), strict=True):
+        agents = sorted({a for a, i, _ in by if i == inside and a != REFERENCE_AGENT})
+        for agent in agents:
+            sigmas = sorted(s for a, i, s in by if a == agent and i == inside)
+            ax.plot(sigmas, [np.mean(by[(agent, inside, s)]) for s in sigmas], marker="o", label=agent)
+        if reference[inside]:
+            ax.axhline(np.mean(reference[inside]), color="k", linestyle="--", label=f"{REFERENCE_AGENT} (no mu)")
+        ax.set(xlabel="sigma (fraction of the training range's width)", title=f"mu {'in' if inside else 'out of'} "
+               "the training range")  # fmt: skip
+    axes[0].set_ylabel("return (mean over episodes and seeds)")
+    axes[-1].legend(fontsize=8)
+    fig.suptitle(f"{env_name}: return under noisy mu")
+    _save(fig, out / f"robustness_{env_name}.png")
+    fig, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
+    for label, error in errors.items():
+        ax.plot(np.arange(1, error.shape[0] + 1), error.mean(-1).numpy(), label=label)
+    ax.set(xlabel="time step", ylabel="|estimate - true| / range width (mean)", title=f"{env_name}: estimation error")
+    if errors:
+        ax.legend(fontsize=8)
+    _save(fig, out / f"estimation_error_{env_name}.png")
+
+
+# ---------------------------------------------------------------------------- the parser
+def _parser() -> OneLineArgumentParser:
+    parser = OneLineArgumentParser(prog="python -m hyperrl.estimation", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineArgumentParser)
+    fit = sub.add_parser("fit", help="train a learned estimator (UP-OSI's OSI)")
+    fit.add_argument("--env", required=True, help="a name of conf/env/ or an env yaml")
+    fit.add_argument("--window", type=int, required=True, help="steps of (observation, action) it reads")
+    fit.add_argument("--out", type=Path, required=True, help="folder for estimator.pt")
+    fit.add_argument("--policy", type=Path, default=None, help="a run whose actions half the episodes take")
+    fit.add_argument("--episodes", type=int, default=512, help="simulated episodes (512)")
+    fit.add_argument("--epochs", type=int, default=30)
+    fit.add_argument("--hidden", type=int, nargs="+", default=[128, 128])
+    fit.add_argument("--margin", type=float, default=DEFAULT_MARGIN, help="range widening each side (0.25)")
+    acc = sub.add_parser("accuracy", help="estimation error against window length, in and out of range")
+    acc.add_argument("--env", required=True)
+    acc.add_argument("--windows", type=int, nargs="+", required=True)
+    acc.add_argument("--out", type=Path, required=True)
+    acc.add_argument("--learned", nargs="*", default=[], help="estimator.pt files (each at its own window)")
+    acc.add_argument("--episodes", type=int, default=256, help="held-out episodes, one window each (256)")
+    acc.add_argument("--iterations", type=int, default=150, help="sysid Adam steps (150)")
+    acc.add_argument("--starts", type=int, default=8, help="sysid starts (8)")
+    rob = sub.add_parser("robustness", help="returns of trained policies under each source of mu")
+    rob.add_argument("runs", nargs="+", type=Path)
+    rob.add_argument("--out", type=Path, required=True)
+    rob.add_argument("--sigmas", type=float, nargs="+", default=[0.0, 0.05, 0.1, 0.2, 0.5])
+    rob.add_argument("--sources", nargs="*", default=["nominal"], help="more sources: nominal sysid learned:PATH")
+    rob.add_argument("--episodes", type=int, default=64, help="episodes per run and source (64)")
+    rob.add_argument("--window", type=int, default=20, help="sysid window (20)")
+    rob.add_argument("--every", type=int, default=20, help="steps between estimates (20)")
+    rob.add_argument("--margin", type=float, default=DEFAULT_MARGIN, help="mu drawn this far beyond the range")
+    for p in (fit, acc, rob):
+        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--max-steps", type=int, default=None, help="shorter episodes (quick looks)")
+        p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (1)")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    torch.set_flush_denormal(True)
+    args = _parser().parse_args(argv)
+    try:
+        _positive(args.max_steps, "max-steps")
+        _positive(args.threads, "threads")
+        return {"fit": _fit, "accuracy": _accuracy, "robustness": _robustness}[args.command](args)
+    except UsageError as err:
+        fail(str(err))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
