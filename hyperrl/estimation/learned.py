@@ -60,7 +60,9 @@ class LearnedEstimator(Estimator):
         self.margin = float(margin)
         width = self.ranges[:, 1] - self.ranges[:, 0]
         self.bounds = torch.stack((self.ranges[:, 0] - margin * width, self.ranges[:, 1] + margin * width), -1)
-        self.step_dim = self.env.obs_dim + self.env.action_dim
+        # Each step: the observation, its change to the next step (a velocity: what the parameters act on),
+        # the action. The network need not learn to difference raw positions itself.
+        self.step_dim = 2 * self.env.obs_dim + self.env.action_dim
         self.net = MLP(in_features=window * self.step_dim, out_features=len(self.index), num_cells=list(self.hidden))
         self.input_mean = torch.zeros(self.step_dim)
         self.input_std = torch.ones(self.step_dim)
@@ -69,8 +71,14 @@ class LearnedEstimator(Estimator):
     # ------------------------------------------------------------------ the map
     def features(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """``[B, window * step_dim]``: the normalised (observation, clamped action) pairs, flattened."""
-        steps = torch.cat((observation.float(), action.float().clamp(-1.0, 1.0)), -1)
-        return ((steps - self.input_mean) / self.input_std).flatten(-2)
+        return ((self.steps(observation, action) - self.input_mean) / self.input_std).flatten(-2)
+
+    @staticmethod
+    def steps(observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """``[B, T, step_dim]``: (observation, change to the next observation (0 at the last), clamped action)."""
+        observation = observation.float()
+        change = torch.cat((observation[:, 1:] - observation[:, :-1], torch.zeros_like(observation[:, :1])), 1)
+        return torch.cat((observation, change, action.float().clamp(-1.0, 1.0)), -1)
 
     def to_unit(self, physical: torch.Tensor) -> torch.Tensor:
         low, high = self.bounds[:, 0].float(), self.bounds[:, 1].float()
@@ -220,7 +228,7 @@ def fit_estimator(
         env_cfg, window, episodes, seed=seed, margin=margin, policy=policy,
         windows_per_episode=windows_per_episode, max_steps=max_steps,
     )  # fmt: skip
-    steps = torch.cat((data["observation"].float(), data["action"].float()), -1)
+    steps = estimator.steps(data["observation"], data["action"])
     estimator.input_mean = steps.mean((0, 1))
     estimator.input_std = steps.std((0, 1)).clamp(min=1e-6)
     index = physical_index(estimator.env)

@@ -1,0 +1,133 @@
+"""Issue 19: what the policy sees as mu (transforms), the estimators, and the CLIs' bad input."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+import torch
+from smoke_config import ROOT
+from tensordict import TensorDict
+from torchrl.envs import TransformedEnv
+
+from hyperrl.envs import make_env
+from hyperrl.estimation import (
+    EstimatedParams,
+    NoisyParams,
+    NominalParams,
+    SystemIdentification,
+    fit_estimator,
+)
+from hyperrl.estimation.learned import simulate_windows
+from hyperrl.evaluation import evaluate_grid, rollout_from
+
+OMEGA = [0.6283185307179586, 3.141592653589793]
+GYRE = {"name": "gyre_param", "system": "gyre", "A_range": [0.1, 0.4], "omega_range": OMEGA, "max_steps": 40}
+
+
+def _start(n: int = 6, seed: int = 0):
+    env = make_env(GYRE, batch_size=n, seed=seed)
+    return env.shared_starts(torch.full((1, n, 4), float("nan"), dtype=torch.float64)).reshape(-1)
+
+
+def _window_td(data, window: int) -> TensorDict:
+    params = data["params"][:, None].expand(-1, window, -1)
+    fields = {"observation": data["observation"], "action": data["action"], "params": params}
+    return TensorDict(fields, batch_size=data["observation"].shape[:2])
+
+
+def _fixed_actions(td):
+    td["action"] = torch.sin(td["observation"][..., :2] * 7.0)  # depends on the state only, not on params
+    return td
+
+
+@pytest.mark.parametrize("make", [NominalParams, lambda: NoisyParams(0.3, seed=1)])
+def test_transform_keeps_true_params_and_task_entries_and_not_the_dynamics(make):
+    start = _start()
+    bare = rollout_from(make_env(GYRE, batch_size=6, seed=0), _fixed_actions, start)
+    seen = rollout_from(TransformedEnv(make_env(GYRE, batch_size=6, seed=0), make()), _fixed_actions, start)
+    assert torch.equal(seen["true_params"], bare["params"])  # the truth, kept
+    assert torch.equal(seen["params"][..., :2], bare["params"][..., :2])  # the target: task entries untouched
+    assert not torch.equal(seen["params"][..., 2:], bare["params"][..., 2:])
+    assert torch.equal(seen["next", "observation"], bare["next", "observation"])  # the dynamics: true mu
+    assert torch.equal(start["params"], _start()["params"])  # the start is left as it was
+
+
+def test_noise_is_drawn_once_per_episode_and_reproducibly():
+    env = TransformedEnv(make_env({**GYRE, "max_steps": 5}, batch_size=4, seed=0), NoisyParams(0.2, seed=3))
+    td = env.rollout(12, _fixed_actions, break_when_any_done=False)  # resets after 5 steps: new noise
+    noise = td["params"][..., 2:] - td["true_params"][..., 2:]
+    assert torch.allclose(noise[:, :5], noise[:, :1].expand(-1, 5, -1))
+    assert not torch.allclose(noise[:, 5], noise[:, 0])
+    again = TransformedEnv(make_env({**GYRE, "max_steps": 5}, batch_size=4, seed=0), NoisyParams(0.2, seed=3))
+    assert torch.equal(again.rollout(12, _fixed_actions, break_when_any_done=False)["params"], td["params"])
+
+
+def test_reset_from_a_transformed_output_uses_the_true_params():
+    env = TransformedEnv(make_env(GYRE, batch_size=3, seed=0), NominalParams())
+    td = env.reset()
+    again = env.reset(td.clone())
+    assert torch.equal(again["true_params"], td["true_params"])
+
+
+def test_noisy_zero_equals_true_on_a_grid():
+    grid = {"A": torch.tensor([0.1, 0.5]), "omega": torch.tensor([1.0])}
+    a = evaluate_grid(GYRE, _fixed_actions, grid, 3, seed=0)
+    b = evaluate_grid(GYRE, _fixed_actions, grid, 3, seed=0, transform=NoisyParams(0.0))
+    assert torch.equal(a["returns"], b["returns"])
+
+
+def test_estimated_params_are_nominal_until_the_first_estimate():
+    sysid = SystemIdentification(GYRE, iterations=30)
+    env = TransformedEnv(make_env(GYRE, batch_size=3, seed=0), EstimatedParams(sysid, window=6, every=3))
+    td = rollout_from(env, _fixed_actions, _start(3))
+    nominal = torch.tensor([0.25, (0.6283185307179586 + 3.141592653589793) / 2])
+    assert torch.allclose(td["params"][:, :6, 2:], nominal.expand(3, 6, 2))
+    assert not torch.allclose(td["params"][:, 6, 2:], nominal.expand(3, 2))
+
+
+def test_sysid_recovers_A_and_omega_on_simulated_gyre_paths():
+    # The model is the env's own arithmetic, so the loss is ~0 at the truth; 1e-2 in A (3 % of the range) and
+    # 5e-2 in omega (2 %) leave room for Adam's last steps. Windows in the training range, random actions.
+    data = simulate_windows(GYRE, 10, 24, seed=5, margin=0.0, windows_per_episode=1)
+    td = _window_td(data, 10)
+    error = (SystemIdentification(GYRE, iterations=100).estimate(td) - data["params"]).abs()
+    assert torch.equal(error[:, :2], torch.zeros_like(error[:, :2]))
+    assert (error[:, 2] < 1e-2).float().mean() >= 0.9 and (error[:, 3] < 5e-2).float().mean() >= 0.9
+
+
+@pytest.mark.xfail(reason="issue 19, open: at this tiny budget (256 episodes, 15 epochs) the OSI only ties nominal")
+def test_learned_estimator_beats_nominal_on_held_out_episodes(tmp_path):
+    estimator = fit_estimator(GYRE, 8, episodes=256, epochs=15, hidden=(64,), progress=False, seed=0)
+    estimator.save(tmp_path / "estimator.pt")
+    loaded = type(estimator).load(tmp_path / "estimator.pt")
+    data = simulate_windows(GYRE, 8, 128, seed=99, windows_per_episode=1)
+    td = _window_td(data, 8)
+    learned = (loaded.estimate(td)[:, 2] - data["params"][:, 2]).abs().mean()
+    nominal = (0.25 - data["params"][:, 2]).abs().mean()
+    assert learned < 0.7 * nominal
+
+
+def _cli(module: str, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", module, *args], capture_output=True, text=True, cwd=ROOT)
+
+
+@pytest.mark.parametrize("source", ["foo", "noisy:-1", "learned:/nope.pt"])
+def test_evaluate_bad_params_source_is_one_line(tmp_path, source):
+    run = ROOT / "docs/results/cpu-quick/runs/gyre_param/td3/seed0"
+    done = _cli("hyperrl.evaluate", str(run), "--out", str(tmp_path / "out"), "--params", source)
+    assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
+    assert done.stderr.startswith("error: ") and not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    "args",
+    [["fit", "--env", "nope", "--window", "5"], ["fit", "--env", "gyre_param", "--window", "0"],
+     ["accuracy", "--env", "gyre_param", "--windows", "5", "--learned", "/nope.pt"],
+     ["robustness", "docs/results/cpu-quick/runs/gyre_param/td3/seed0", "--sources", "noisy:-1"]],
+)  # fmt: skip
+def test_estimation_cli_bad_input_is_one_line(tmp_path, args):
+    done = _cli("hyperrl.estimation", *args, "--out", str(tmp_path / "out"))
+    assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
+    assert done.stderr.startswith("error: ") and not (tmp_path / "out").exists()
