@@ -15,7 +15,7 @@ from typing import Any
 import torch
 from omegaconf import OmegaConf
 from tensordict import TensorDict, TensorDictBase
-from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
+from torchrl.envs import EnvBase, ExplorationType, Transform, TransformedEnv, set_exploration_type
 
 from hyperrl.envs import SYSTEMS, make_env, resolve_system
 from hyperrl.policy import load_policy
@@ -83,9 +83,11 @@ def rollout_from(env: EnvBase, policy, start: TensorDictBase, callback=None) -> 
     ``start`` holds what the reset takes (``params``, ``state``); ``callback(env, td)`` runs after each step
     but the last, as in ``env.rollout``.
     """
+    # A copy: a reset returns (and the rollout then writes into) the TensorDict it is given, and a transformed
+    # env would leave its rewritten params in it for the next rollout from the same start to read.
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         return env.rollout(
-            env.max_steps, policy, auto_reset=False, tensordict=env.reset(start), break_when_any_done=False,
+            env.max_steps, policy, auto_reset=False, tensordict=env.reset(start.clone()), break_when_any_done=False,
             callback=callback,
         )  # fmt: skip
 
@@ -205,6 +207,7 @@ def evaluate_grid(
     seed: int,
     device: torch.device | str = "cpu",
     max_steps: int | None = None,
+    transform: Transform | None = None,
 ) -> TensorDict:
     """Evaluate ``policy`` on every cell of ``grid`` (``{param name: values}``, a product of two axes).
 
@@ -212,7 +215,9 @@ def evaluate_grid(
     parameters given through ``reset(td)``. The parameters not on the grid (the gyre's target) and the
     initial states are drawn per episode index from ``seed`` and shared by all cells
     (:meth:`~hyperrl.envs.ParametricEnv.shared_starts`), so every policy and every cell faces the same
-    episodes (of ``max_steps`` steps, the env's own length by default). Returns a TensorDict of batch
+    episodes (of ``max_steps`` steps, the env's own length by default). A ``transform`` (fresh: it is appended
+    to this call's env) changes what the policy sees, e.g. :class:`hyperrl.estimation.NoisyParams`; the starts
+    stay those of the bare env. Returns a TensorDict of batch
     ``(n_axis1, n_axis2)`` with ``return_mean``, ``return_std``, ``state_cost_mean``, ``length_mean``,
     ``returns`` ``(..., episodes)`` and the axis values.
 
@@ -232,6 +237,8 @@ def evaluate_grid(
         raise ValueError(f"the grid is empty: {name_1} has {shape[0]} values, {name_2} has {shape[1]}")
     n_cells = shape[0] * shape[1]
     env = make_env(env_cfg, batch_size=n_cells * episodes_per_cell, seed=seed, device=device, max_steps=max_steps)
+    if transform is not None:
+        env = TransformedEnv(env, transform)
     names = list(env.param_names)
     for name in (name_1, name_2):
         if name not in names:

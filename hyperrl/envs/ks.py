@@ -40,6 +40,7 @@ class KSEnv(ParametricEnv):
     """
 
     param_names = ("y_ref", "nu")
+    physical_params = ("nu",)
     params_dim = 2
     physical_params = ("nu",)
     system_name = "ks"
