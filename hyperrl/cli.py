@@ -3,10 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
 from typing import NoReturn
 
-__all__ = ["UsageError", "OneLineArgumentParser", "fail"]
+__all__ = ["UsageError", "OneLineArgumentParser", "fail", "os_error", "check_output_folder", "replacing"]
 
 
 class UsageError(ValueError):
@@ -31,3 +36,62 @@ class OneLineArgumentParser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:
         fail(f"{self.prog}: {message}")
+
+
+def os_error(err: OSError) -> str:
+    """``[Errno 28] No space left on device``: the OS error without the file name (the caller names the file)."""
+    return f"[Errno {err.errno}] {err.strerror}" if err.errno is not None else str(err)
+
+
+def check_output_folder(folder: Path, option: str = "--out") -> None:
+    """Raise :class:`UsageError` now, before any work, if ``folder`` cannot be created or written to.
+
+    It probes by creating (and at once removing) an empty folder in the nearest existing ancestor, so it
+    leaves nothing behind, and it also catches what permission bits do not show (``/proc``, a read-only mount).
+
+    Example:
+        >>> try:
+        ...     check_output_folder(Path("/proc/hyperrl-out"))
+        ... except UsageError as err:
+        ...     print(err)
+        --out /proc/hyperrl-out cannot be created: [Errno 2] No such file or directory
+    """
+    folder = Path(folder)
+    existing = folder
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise UsageError(f"{option} {folder}: {existing} is a file, not a folder")
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".hyperrl-probe-", dir=existing))
+    except OSError as err:
+        verb = "written to" if existing == folder else "created"
+        raise UsageError(f"{option} {folder} cannot be {verb}: {os_error(err)}") from None
+
+
+@contextmanager
+def replacing(path: Path) -> Iterator[Path]:
+    """A temporary path beside ``path`` to write to; renamed onto ``path`` when the block succeeds.
+
+    If the block fails, the temporary file is removed and ``path`` keeps its previous content (or stays
+    absent). An ``OSError`` (no space, a file-size limit, no permission) is raised again naming ``path``.
+    The temporary name keeps the suffix, so that ``savefig`` still infers the format.
+
+    Example:
+        >>> folder = Path(tempfile.mkdtemp())
+        >>> with replacing(folder / "out.txt") as tmp:
+        ...     _ = tmp.write_text("done")
+        >>> sorted(p.name for p in folder.iterdir()), (folder / "out.txt").read_text()
+        (['out.txt'], 'done')
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except OSError as err:
+        tmp.unlink(missing_ok=True)
+        raise OSError(err.errno, err.strerror, str(path)) from None
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise

@@ -14,7 +14,6 @@ from __future__ import annotations
 import csv
 import json
 import logging
-import os
 import sys
 import time
 from collections import Counter, defaultdict
@@ -31,7 +30,7 @@ import torch  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
 from tqdm.auto import tqdm  # noqa: E402
 
-from hyperrl.cli import OneLineArgumentParser, UsageError, fail  # noqa: E402
+from hyperrl.cli import OneLineArgumentParser, UsageError, check_output_folder, fail, os_error, replacing  # noqa: E402
 from hyperrl.evaluation import DEFAULT_AXES, DEFAULT_EPISODES_PER_CELL, GridAxis, evaluate_grid, grid_values  # noqa: E402
 from hyperrl.plots import (  # noqa: E402
     cost_curves_figure,
@@ -109,21 +108,20 @@ def _in_box(values: tuple[np.ndarray, np.ndarray], box) -> np.ndarray:
 
 
 def _write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as fh:
+    with replacing(path) as tmp, open(tmp, "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(header)
         writer.writerows(rows)
-    os.replace(tmp, path)
 
 
 def _save(fig, path: Path) -> None:
     import matplotlib.pyplot as plt
 
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
+    try:
+        with replacing(path) as tmp:
+            fig.savefig(tmp, dpi=110)
+    finally:
+        plt.close(fig)
 
 
 def _parse(argv: list[str] | None):
@@ -151,6 +149,7 @@ def _parse(argv: list[str] | None):
         value = getattr(args, name)
         if value is not None and not value[0] <= value[1]:
             raise UsageError(f"--{name.replace('_', '-')} must be LOW <= HIGH, got {value[0]} {value[1]}")
+    check_output_folder(args.out)
     return args
 
 
@@ -271,10 +270,7 @@ def main(argv: list[str] | None = None) -> int:
                  f"{float(run.grid['return_mean'][i, j]):.6g}", f"{float(run.grid['return_std'][i, j]):.6g}",
                  episodes, bool(inside[i, j]), str(run.path)]
             )  # fmt: skip
-    args.out.mkdir(parents=True, exist_ok=True)
-    _figures(runs, axes, values, args.out, rollouts=not args.no_rollouts, max_steps=args.max_steps)
     header = ["env", "agent", "seed", axes[0].name, axes[1].name, *COLUMNS_AFTER_AXES, "run"]
-    _write_csv(args.out / "generalization.csv", header, rows)
     settings = {
         "cells": args.cells,
         "episodes_per_cell": episodes,
@@ -284,7 +280,14 @@ def main(argv: list[str] | None = None) -> int:
         "torch_threads": torch.get_num_threads(),
         "grids": timings,
     }
-    (args.out / "evaluation.json").write_text(json.dumps(settings, indent=2))
+    try:  # every file is written beside its name and renamed: a failed write leaves no half-written file
+        args.out.mkdir(parents=True, exist_ok=True)
+        _figures(runs, axes, values, args.out, rollouts=not args.no_rollouts, max_steps=args.max_steps)
+        _write_csv(args.out / "generalization.csv", header, rows)
+        with replacing(args.out / "evaluation.json") as tmp:
+            tmp.write_text(json.dumps(settings, indent=2))
+    except OSError as err:
+        fail(f"cannot write {err.filename or args.out}: {os_error(err)}")
     log.info("wrote %s (%d runs x %d cells)", args.out / "generalization.csv", len(runs), args.cells**2)
     return 0
 

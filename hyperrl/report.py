@@ -850,6 +850,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     if comparisons:
         markdown += "\n\n" + format_comparisons(comparisons)
     out = Path(args.out)
+    try:
+        written = _write_report(out, runs, table, comparisons, markdown, args.smooth)
+    except OSError as err:  # no space, a file-size limit, no permission: one line, and no half of the files
+        fail(f"report: cannot write {err.filename or out}: [Errno {err.errno}] {err.strerror}")
+    sys.stdout.write(markdown + "\n")
+    left_out = len(all_runs) - len(runs)
+    sys.stdout.write(f"{len(runs)} runs ({left_out} left out) -> {', '.join(str(p) for p in written)}\n")
+    return 0
+
+
+def _write_report(out: Path, runs, table, comparisons, markdown: str, smooth: int) -> list[Path]:
     out.parent.mkdir(parents=True, exist_ok=True)
     # Everything goes to a scratch folder first, so an interrupted report never leaves half of its files.
     scratch = Path(tempfile.mkdtemp(prefix=".report-", dir=out.parent))
@@ -858,7 +869,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         write_csv(table, scratch / "results.csv")
         if comparisons:
             write_csv(comparisons, scratch / "comparisons.csv", COMPARISON_COLUMNS)
-        plot_curves(runs, scratch, smooth=args.smooth)
+        plot_curves(runs, scratch, smooth=smooth)
         out.mkdir(exist_ok=True)
         written = []
         for path in sorted(scratch.iterdir()):
@@ -866,10 +877,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             written.append(out / path.name)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
-    sys.stdout.write(markdown + "\n")
-    left_out = len(all_runs) - len(runs)
-    sys.stdout.write(f"{len(runs)} runs ({left_out} left out) -> {', '.join(str(p) for p in written)}\n")
-    return 0
+    return written
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import torch
 
-from hyperrl.cli import OneLineArgumentParser, UsageError, fail
+from hyperrl.cli import OneLineArgumentParser, UsageError, check_output_folder, fail, os_error
 from hyperrl.control.core import DEFAULT_MPC
 from hyperrl.control.gap import compare, find_policy_runs, format_markdown, write_outputs
 
@@ -73,6 +73,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise UsageError(f"--open-loop-iterations must be >= 0, got {args.open_loop_iterations}")
         if args.out.exists() and not args.out.is_dir():
             raise UsageError(f"--out {args.out} exists and is not a folder")
+        check_output_folder(args.out)
         runs = find_policy_runs(args.runs, include_unfinished=args.include_unfinished)
         env_cfg = runs[0].env_cfg
         system = str(env_cfg.get("system"))
@@ -137,7 +138,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         "machine": f"{platform.machine()} {platform.processor() or ''} torch {torch.__version__}".strip(),
         "command": "python -m hyperrl.control " + " ".join(sys.argv[1:] if argv is None else argv),
     }
-    rows = write_outputs(args.out, results, env, meta)
+    try:
+        rows = write_outputs(args.out, results, env, meta)  # all files or none (a staging folder)
+    except OSError as err:
+        fail(f"cannot write {err.filename or args.out}: {os_error(err)}")
     print(format_markdown(rows, meta))
     logger.info("wrote %s (%.0f s)", args.out, meta["wall_seconds"])
     return 0
