@@ -25,7 +25,7 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, open_dict
 
-from hyperrl.cli import fail
+from hyperrl.cli import UsageError, check_output_folder, fail
 from hyperrl.config_schema import describe, one_line
 from hyperrl.trainer import ConfigError, train
 
@@ -136,6 +136,10 @@ def preflight(argv: list[str]) -> None:
         task = _task_config(cfg)
         try:
             _check_threads(task)
+            try:  # Hydra would create it with a traceback; a probe that leaves nothing behind
+                check_output_folder(run_dir, "hydra.sweep.dir" if "MULTI" in str(cfg.hydra.mode) else "hydra.run.dir")
+            except UsageError as err:
+                raise ConfigError(str(err)) from None
             train(task, run_dir, check_only=True)
         except ConfigError as err:
             raise ConfigError(f"{describe(task)}: {err}" if len(runs) > 1 else str(err)) from None

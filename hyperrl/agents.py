@@ -14,6 +14,7 @@ in ``conf/agent/``); :func:`build_agent` does the wiring for all of them.
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any
@@ -92,25 +93,44 @@ class AgentConfig:
         return replace(base, **values)
 
     def validate(self) -> None:
+        """Reject a config no agent can be built from, or one that would train with a wrong sign or scale.
+
+        Each message is one line naming the key (as ``agent.<key>`` on the command line), the value and
+        the rule.
+
+        Example:
+            >>> try:
+            ...     AgentConfig(exploration_sigma=-1.0).validate()
+            ... except ValueError as err:
+            ...     print(err)
+            agent.exploration_sigma must be a finite number >= 0 (a noise scale), got -1.0
+        """
         if self.algorithm not in ALGORITHMS:
-            raise ValueError(f"agent config: algorithm must be 'td3' or 'sac', got {self.algorithm!r}")
+            raise ValueError(f"agent.algorithm must be 'td3' or 'sac', got {self.algorithm!r}")
         if self.arch not in ("mlp", "hyper"):
-            raise ValueError(f"agent config: arch must be 'mlp' or 'hyper', got {self.arch!r}")
+            raise ValueError(f"agent.arch must be 'mlp' or 'hyper', got {self.arch!r}")
         if self.loss_function not in ("l2", "smooth_l1", "l1"):
-            raise ValueError(
-                f"agent config: loss_function must be 'l2', 'smooth_l1' or 'l1', got {self.loss_function!r}"
-            )
+            raise ValueError(f"agent.loss_function must be 'l2', 'smooth_l1' or 'l1', got {self.loss_function!r}")
         if not self.hidden or any(int(w) < 1 for w in self.hidden):
-            raise ValueError(f"agent config: hidden widths must be positive, got {self.hidden}")
+            raise ValueError(f"agent.hidden widths must be integers >= 1, got {list(self.hidden)}")
         if self.arch == "hyper" and (not self.embedding or any(int(w) < 1 for w in self.embedding)):
-            raise ValueError(f"agent config: embedding widths must be positive, got {self.embedding}")
-        for name in ("actor_lr", "critic_lr", "tau", "alpha_init", "alpha_lr"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"agent config: {name} must be positive, got {getattr(self, name)}")
+            raise ValueError(f"agent.embedding widths must be integers >= 1, got {list(self.embedding)}")
+        if self.arch == "hyper" and int(self.blocks_per_stage) < 1:
+            raise ValueError(f"agent.blocks_per_stage must be >= 1, got {self.blocks_per_stage}")
+        for name in ("actor_lr", "critic_lr", "alpha_init", "alpha_lr"):
+            value = getattr(self, name)
+            if not (value > 0 and math.isfinite(value)):
+                raise ValueError(f"agent.{name} must be a finite number > 0, got {value}")
+        if not 0 < self.tau <= 1:
+            raise ValueError(f"agent.tau must be in (0, 1] (the soft target update's weight), got {self.tau}")
         if not 0 <= self.gamma <= 1:
-            raise ValueError(f"agent config: gamma must be in [0, 1], got {self.gamma}")
+            raise ValueError(f"agent.gamma must be in [0, 1], got {self.gamma}")
+        for name in ("exploration_sigma", "policy_noise", "noise_clip"):
+            value = getattr(self, name)
+            if not (value >= 0 and math.isfinite(value)):
+                raise ValueError(f"agent.{name} must be a finite number >= 0 (a noise scale), got {value}")
         if int(self.policy_delay) < 1:
-            raise ValueError(f"agent config: policy_delay must be >= 1, got {self.policy_delay}")
+            raise ValueError(f"agent.policy_delay must be >= 1, got {self.policy_delay}")
 
 
 AGENTS: dict[str, AgentConfig] = {

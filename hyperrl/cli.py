@@ -57,16 +57,17 @@ def check_output_folder(folder: Path, option: str = "--out") -> None:
         --out /proc/hyperrl-out cannot be created: [Errno 2] No such file or directory
     """
     folder = Path(folder)
+    named = f"{option} {folder}" if option.startswith("-") else f"{option}={folder}"
     existing = folder
     while not existing.exists() and existing != existing.parent:
         existing = existing.parent
     if not existing.is_dir():
-        raise UsageError(f"{option} {folder}: {existing} is a file, not a folder")
+        raise UsageError(f"{named}: {existing} is a file, not a folder")
     try:
         os.rmdir(tempfile.mkdtemp(prefix=".hyperrl-probe-", dir=existing))
     except OSError as err:
         verb = "written to" if existing == folder else "created"
-        raise UsageError(f"{option} {folder} cannot be {verb}: {os_error(err)}") from None
+        raise UsageError(f"{named} cannot be {verb}: {os_error(err)}") from None
 
 
 @contextmanager

@@ -284,7 +284,7 @@ def test_sac_agents_build_on_the_ks_env():
     ("args", "message"),
     [
         (["agent=hyperl_sac", "env.A_range=[0.4,0.1]"], "A_range is reversed"),
-        (["agent=hyperl_sac", "agent.alpha_lr=0"], "alpha_lr must be positive"),
+        (["agent=hyperl_sac", "agent.alpha_lr=0"], "agent.alpha_lr must be a finite number > 0, got 0"),
         (["agent=hyperl_sac", "agent.algorithm=ppo"], "algorithm must be 'td3' or 'sac'"),
         (["agent=hyperl_sacc"], "'hyperl_sac', 'sac'"),  # the unknown-agent line lists both SAC agents
         # the same checks as test_train.py's, with this agent: in the slow suite (a process each)

@@ -7,7 +7,11 @@ from collections.abc import Sequence
 
 import torch
 
-__all__ = ["resolve_device", "check_range"]
+__all__ = ["resolve_device", "check_range", "check_seed", "MAX_SEED"]
+
+# torch.manual_seed takes seeds below 2**64 and numpy (TorchRL's seed chain) none below 0; the trainer adds
+# offsets of 10_000 and 20_000 for its evaluation and reference streams, so 2**63 - 1 leaves room for both.
+MAX_SEED = 2**63 - 1
 
 
 def resolve_device(device: torch.device | str | None) -> torch.device:
@@ -35,3 +39,20 @@ def check_range(name: str, value: Sequence[float] | float, owner: str) -> tuple[
     if low > high:
         raise ValueError(f"{owner}: {name} is reversed: low={low} > high={high}")
     return low, high
+
+
+def check_seed(seed: object, key: str = "seed") -> int:
+    """``seed`` as an ``int`` in ``[0, 2**63 - 1]``; anything else is a one-line ``ValueError`` naming ``key``.
+
+    Example:
+        >>> check_seed(7)
+        7
+        >>> try:
+        ...     check_seed(-1)
+        ... except ValueError as err:
+        ...     print(err)
+        seed must be an integer in [0, 2**63 - 1], got -1
+    """
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
+        raise ValueError(f"{key} must be an integer in [0, 2**63 - 1], got {seed!r}")
+    return seed

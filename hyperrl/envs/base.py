@@ -7,7 +7,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from hyperrl.dynamics._checks import check_range, resolve_device
+from hyperrl.dynamics._checks import check_range, check_seed, resolve_device
 
 __all__ = ["ParametricEnv"]
 
@@ -81,7 +81,8 @@ class ParametricEnv(EnvBase):
 
     # ------------------------------------------------------------------ seeding / sampling
     def _set_seed(self, seed: int | None) -> None:
-        self._rng.manual_seed(int(seed) % 2**63)
+        # Checked here, before TorchRL's seed chain (numpy) turns a negative seed into a nameless error.
+        self._rng.manual_seed(check_seed(int(seed), f"{type(self).__name__}: seed") % 2**63)
 
     def get_rng_state(self) -> torch.Tensor:
         """State of the env's private generator (for checkpoints)."""

@@ -62,6 +62,9 @@ class GyreEnv(ParametricEnv):
         name = type(self).__name__
         self.A_range = self._range("A_range", A_range, name)
         self.omega_range = self._range("omega_range", omega_range, name)
+        for key, (low, _) in (("A_range", self.A_range), ("omega_range", self.omega_range)):
+            if low < 0:  # an amplitude and an angular frequency: a negative one is a sign error, not a new flow
+                raise ValueError(f"{name}: {key} must lie in [0, inf), got {getattr(self, key)}")
         self.start_range = self._box("start_range", start_range, name)
         self.target_range = self._box("target_range", target_range, name)
         if not (dt > 0 and math.isfinite(dt)):

@@ -78,8 +78,9 @@ class KSEnv(ParametricEnv):
             raise ValueError(f"{name}: max_steps must be an integer >= 1, got {max_steps}")
         if not (burn_in >= 0 and math.isfinite(burn_in)):
             raise ValueError(f"{name}: burn_in must be a non-negative time, got {burn_in}")
-        if not (alpha >= 0):
-            raise ValueError(f"{name}: alpha must be >= 0, got {alpha}")
+        for key, value in (("alpha", alpha), ("init_amplitude", init_amplitude)):
+            if not (value >= 0 and math.isfinite(value)):
+                raise ValueError(f"{name}: {key} must be a finite number >= 0, got {value}")
         # The solver validates dt, n_points, the actuators and the device before any work is done.
         self.solver = KSSolver(length, n_points, dt, n_actuators, actuator_width, dtype=dtype, device=device)
         self.n_sensors = n_sensors
