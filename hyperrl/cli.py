@@ -6,10 +6,10 @@ import argparse
 import os
 import sys
 import tempfile
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import NoReturn
+
+from hyperrl.atomic import replacing
 
 __all__ = ["UsageError", "OneLineArgumentParser", "fail", "os_error", "check_output_folder", "replacing"]
 
@@ -68,31 +68,3 @@ def check_output_folder(folder: Path, option: str = "--out") -> None:
     except OSError as err:
         verb = "written to" if existing == folder else "created"
         raise UsageError(f"{named} cannot be {verb}: {os_error(err)}") from None
-
-
-@contextmanager
-def replacing(path: Path) -> Iterator[Path]:
-    """A temporary path beside ``path`` to write to; renamed onto ``path`` when the block succeeds.
-
-    If the block fails, the temporary file is removed and ``path`` keeps its previous content (or stays
-    absent). An ``OSError`` (no space, a file-size limit, no permission) is raised again naming ``path``.
-    The temporary name keeps the suffix, so that ``savefig`` still infers the format.
-
-    Example:
-        >>> folder = Path(tempfile.mkdtemp())
-        >>> with replacing(folder / "out.txt") as tmp:
-        ...     _ = tmp.write_text("done")
-        >>> sorted(p.name for p in folder.iterdir()), (folder / "out.txt").read_text()
-        (['out.txt'], 'done')
-    """
-    path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    except OSError as err:
-        tmp.unlink(missing_ok=True)
-        raise OSError(err.errno, err.strerror, str(path)) from None
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise

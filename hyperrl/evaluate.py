@@ -118,7 +118,7 @@ def _save(fig, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     try:
-        with replacing(path) as tmp:
+        with replacing(path, keep_suffix=True) as tmp:
             fig.savefig(tmp, dpi=110)
     finally:
         plt.close(fig)

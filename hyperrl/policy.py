@@ -8,7 +8,6 @@ The file needs neither Hydra nor the training checkpoint, and loads on any devic
 
 from __future__ import annotations
 
-import os
 import pickle
 from collections.abc import Mapping
 from dataclasses import asdict
@@ -19,6 +18,7 @@ import torch
 from tensordict.nn import TensorDictModule
 
 from hyperrl.agents import AGENTS, AgentConfig, build_actor, build_agent
+from hyperrl.atomic import save_atomically
 from hyperrl.envs import make_env
 from hyperrl.nets.precision import set_precision
 
@@ -130,14 +130,11 @@ def policy_record(
 
 
 def save_policy(record: Mapping[str, Any], path: str | Path) -> None:
-    """Write ``record`` atomically (temporary file, fsync, rename)."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:
-        torch.save(dict(record), fh)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    """Write ``record`` atomically (temporary file, fsync, rename); a failing write raises ``OSError`` naming ``path``.
+
+    The previous file stays as it was, and no temporary file is left.
+    """
+    save_atomically(dict(record), Path(path))
 
 
 def _from_checkpoint(checkpoint_path: Path) -> dict[str, Any]:
