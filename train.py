@@ -25,7 +25,7 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, open_dict
 
-from hyperrl.cli import UsageError, check_output_folder, fail
+from hyperrl.cli import UsageError, check_output_folder, fail, os_error
 from hyperrl.config_schema import describe, one_line
 from hyperrl.trainer import ConfigError, train
 
@@ -156,6 +156,10 @@ def main(cfg: DictConfig) -> None:
         summary = train(cfg, run_dir)
     except ConfigError as err:
         fail(str(err))
+    except OSError as err:  # no space, a file-size limit, no permission: the files written before stay intact
+        resumable = (run_dir / "checkpoint.pt").exists()
+        hint = "; once it can be written, resume=true continues from the last checkpoint" if resumable else ""
+        fail(f"cannot write {err.filename or run_dir}: {os_error(err)}{hint}")
     if summary.get("skipped"):
         logging.getLogger("train").info("finished before, skipped: %s", run_dir)
         return

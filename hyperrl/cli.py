@@ -9,9 +9,7 @@ import tempfile
 from pathlib import Path
 from typing import NoReturn
 
-from hyperrl.atomic import replacing
-
-__all__ = ["UsageError", "OneLineArgumentParser", "fail", "os_error", "check_output_folder", "replacing"]
+__all__ = ["UsageError", "OneLineArgumentParser", "fail", "os_error", "check_output_folder"]
 
 
 class UsageError(ValueError):

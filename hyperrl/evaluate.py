@@ -30,7 +30,8 @@ import torch  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
 from tqdm.auto import tqdm  # noqa: E402
 
-from hyperrl.cli import OneLineArgumentParser, UsageError, check_output_folder, fail, os_error, replacing  # noqa: E402
+from hyperrl.atomic import replacing  # noqa: E402
+from hyperrl.cli import OneLineArgumentParser, UsageError, check_output_folder, fail, os_error  # noqa: E402
 from hyperrl.evaluation import DEFAULT_AXES, DEFAULT_EPISODES_PER_CELL, GridAxis, evaluate_grid, grid_values  # noqa: E402
 from hyperrl.plots import (  # noqa: E402
     cost_curves_figure,

@@ -23,6 +23,8 @@ from typing import Any
 import torch
 from omegaconf import OmegaConf
 
+from hyperrl.atomic import replacing, save_atomically, write_atomically
+from hyperrl.policy import CHECKPOINT_FILE, CHECKPOINT_KEYS, CHECKPOINT_VERSION, read_checkpoint
 from hyperrl.protocol import ConfigError, Protocol
 
 __all__ = [
@@ -59,11 +61,9 @@ METRIC_COLUMNS = [
     "seconds",
 ]
 CONFIG = "config.yaml"
-CHECKPOINT = "checkpoint.pt"
-# The format of what train() writes to checkpoint.pt, stored in it as "version". Bump it with any change that
-# an older trainer could not resume from. A checkpoint without the key predates the key: the format is 1.
-CHECKPOINT_VERSION = 1
-CHECKPOINT_KEYS = ("config", "loss", "optimizers", "buffer", "rng", "progress")
+# checkpoint.pt's name and format (CHECKPOINT_VERSION, CHECKPOINT_KEYS) live in hyperrl.policy, which reads the
+# file too (the policy of a folder without actor.pt), under the same checks; they are re-exported here.
+CHECKPOINT = CHECKPOINT_FILE
 METRICS = "metrics.csv"
 SUMMARY = "summary.json"
 
@@ -85,18 +85,12 @@ class Progress:
 
 # ---------------------------------------------------------------------------- checkpoint.pt
 def atomic_save(obj: Any, path: Path) -> None:
-    """Write to a temporary file, fsync, then rename: a crash leaves the old checkpoint or the new one."""
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:
-        torch.save(obj, fh)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-    dir_fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
+    """Write to a temporary file, fsync, then rename: a crash leaves the old checkpoint or the new one.
+
+    A failing write (no space, a file-size limit, no permission) raises ``OSError`` naming ``path``; the
+    previous file stays intact and no temporary file is left (:func:`hyperrl.atomic.save_atomically`).
+    """
+    save_atomically(obj, path)
 
 
 def write_checkpoint(
@@ -127,25 +121,14 @@ def write_checkpoint(
 def load_checkpoint(path: Path, device: torch.device | str = "cpu") -> dict[str, Any]:
     """Read ``checkpoint.pt``; a damaged one, or one of another format version, is a one-line :class:`ConfigError`.
 
-    Only reads: the run folder is left as it is, so that a good copy can be put back.
+    It loads with ``weights_only=True`` (:func:`hyperrl.policy.read_checkpoint`): a file that holds anything but
+    tensors and plain values is refused before any of its objects is built, so it cannot run code. Only reads:
+    the run folder is left as it is, so that a good copy can be put back.
     """
-    remedy = "restore a good copy, or remove the file to start the run over"
-    if path.stat().st_size == 0:
-        raise ConfigError(f"{path} is empty (its write was cut off): {remedy}")
     try:
-        checkpoint = torch.load(path, map_location=device, weights_only=False)
-    except Exception as err:  # torch.load fails on damaged files with RuntimeError, EOFError, UnpicklingError, ...
-        reason = " ".join(str(err).split()).split(". ")[0][:160]  # torch's first sentence says what failed
-        raise ConfigError(f"{path} is damaged or truncated ({type(err).__name__}: {reason}): {remedy}") from None
-    if not isinstance(checkpoint, dict) or not set(CHECKPOINT_KEYS) <= set(checkpoint):
-        raise ConfigError(f"{path} is not a checkpoint written by hyperrl.trainer.train: {remedy}")
-    version = checkpoint.get("version", 1)
-    if version != CHECKPOINT_VERSION:
-        raise ConfigError(
-            f"{path} is in checkpoint format {version!r}, this trainer reads format {CHECKPOINT_VERSION}: resume it "
-            "with the hyperrl version that wrote it, or remove the file to start the run over"
-        )
-    return checkpoint
+        return read_checkpoint(path, map_location=device)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
 
 
 # ---------------------------------------------------------------------------- metrics.csv
@@ -154,23 +137,33 @@ class MetricsCSV:
 
     def __init__(self, path: Path, keep_rows: int | None) -> None:
         self.path = path
-        if keep_rows is None or not path.exists():
-            with open(path, "w", newline="") as fh:
-                csv.writer(fh).writerow(METRIC_COLUMNS)
-        else:
+        lines = None
+        if keep_rows is not None and path.exists():
             with open(path, newline="") as fh:
                 lines = fh.readlines()[: keep_rows + 1]
-            with open(path, "w", newline="") as fh:
+        with replacing(path) as tmp, open(tmp, "w", newline="") as fh:  # a failed rewrite keeps the old rows
+            if lines is None:
+                csv.writer(fh).writerow(METRIC_COLUMNS)
+            else:
                 fh.writelines(lines)
 
     def append(self, rows: list[dict[str, Any]]) -> None:
-        """Append ``rows`` (missing columns stay empty) and fsync: on disk before the checkpoint that counts them."""
-        with open(self.path, "a", newline="") as fh:
-            writer = csv.DictWriter(fh, METRIC_COLUMNS)
-            for row in rows:
-                writer.writerow({k: _fmt(row.get(k)) for k in METRIC_COLUMNS})
-            fh.flush()
-            os.fsync(fh.fileno())
+        """Append ``rows`` (missing columns stay empty) and fsync: on disk before the checkpoint that counts them.
+
+        All rows or none: a failing write (no space, a file-size limit) truncates the file back to its size
+        before, so it holds no partial row, and raises ``OSError`` naming the file.
+        """
+        size = self.path.stat().st_size
+        try:
+            with open(self.path, "a", newline="") as fh:
+                writer = csv.DictWriter(fh, METRIC_COLUMNS)
+                for row in rows:
+                    writer.writerow({k: _fmt(row.get(k)) for k in METRIC_COLUMNS})
+                fh.flush()
+                os.fsync(fh.fileno())
+        except OSError as err:
+            os.truncate(self.path, size)  # shrinking a file needs no space
+            raise OSError(err.errno, err.strerror, str(self.path)) from None
 
 
 def _fmt(value: Any) -> Any:
@@ -184,7 +177,7 @@ def _fmt(value: Any) -> Any:
 # ---------------------------------------------------------------------------- config.yaml, summary.json
 def write_config(run_dir: Path, config: dict[str, Any]) -> None:
     """Write the run's resolved config as ``config.yaml``: the file a run re-runs from."""
-    (run_dir / CONFIG).write_text(OmegaConf.to_yaml(OmegaConf.create(config)))
+    write_atomically(run_dir / CONFIG, OmegaConf.to_yaml(OmegaConf.create(config)).encode(), durable=False)
 
 
 def write_summary(
@@ -207,9 +200,7 @@ def write_summary(
         "protocol": asdict(protocol),
         "code": _code_version(),
     }
-    tmp = run_dir / (SUMMARY + ".tmp")
-    tmp.write_text(json.dumps(summary, indent=2))
-    os.replace(tmp, run_dir / SUMMARY)
+    write_atomically(run_dir / SUMMARY, json.dumps(summary, indent=2).encode(), durable=False)
     return summary
 
 

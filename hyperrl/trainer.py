@@ -34,7 +34,7 @@ from torchrl.data import TensorDictReplayBuffer
 
 from hyperrl.agents import AGENTS, Agent, Optimizers, build_agent, env_dims
 from hyperrl.collection import BUFFER_KEYS, make_collector, make_replay_buffer, reset_if_mid_episode
-from hyperrl.dynamics._checks import resolve_device
+from hyperrl.dynamics._checks import check_seed, resolve_device
 from hyperrl.envs import SYSTEMS, ParametricEnv
 from hyperrl.envs import make_env as _make_env
 from hyperrl.evaluation import episode_sums, eval_seed, evaluate
@@ -59,6 +59,7 @@ from hyperrl.persistence import (
 )
 from hyperrl.policy import POLICY_FILE, policy_record, save_policy
 from hyperrl.protocol import ConfigError, Protocol
+from hyperrl.runlock import FolderInUse, RunFolderLock, check_unlocked
 
 __all__ = [
     "ConfigError",
@@ -153,8 +154,11 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path, check_only: 
     """Train ``cfg.agent`` on ``cfg.env`` under ``cfg.protocol``, writing everything to ``run_dir``.
 
     Returns a summary (also written to ``summary.json``). Raises :class:`ConfigError` for bad input,
-    before any work is done. ``check_only=True`` stops after those checks (the checkpoint to resume
-    from included) and writes nothing: ``train.py`` checks every run of a command so, before it starts any.
+    before any work is done, and for a ``run_dir`` another trainer holds (one writer per run folder,
+    :mod:`hyperrl.runlock`). A failing write (no space, a file-size limit) raises ``OSError`` naming the
+    file; the previous checkpoint and policy file stay intact, so the run resumes. ``check_only=True``
+    stops after those checks (the checkpoint to resume from included) and writes nothing: ``train.py``
+    checks every run of a command so, before it starts any.
     """
     # prepare the run: every check before any work, and the resume decision
     run = prepare_run(cfg, Path(run_dir))
@@ -164,7 +168,14 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path, check_only: 
     checkpoint = open_checkpoint(run)
     if check_only:
         return {"checked": True, "resume": checkpoint is not None}
-    # build the pieces (restoring the checkpoint's states), then Algorithm 2's loop over collections
+    with hold_run_folder(run.run_dir):
+        return _train(run, env, eval_env, agent, checkpoint)
+
+
+def _train(
+    run: Run, env: ParametricEnv, eval_env: ParametricEnv, agent: Agent, checkpoint: dict[str, Any] | None
+) -> dict[str, Any]:
+    """Build the pieces (restoring the checkpoint's states), then Algorithm 2's loop over collections."""
     pieces = build_pieces(run, env, eval_env, agent, checkpoint)
     progress, protocol = pieces.progress, run.protocol
     start = time.perf_counter() - progress.seconds
@@ -216,7 +227,15 @@ def prepare_run(cfg: DictConfig | Mapping[str, Any], run_dir: Path) -> Run:
         precision = check_precision(config.get("precision", "fp32"))
     except ValueError as err:
         raise ConfigError(str(err)) from None
-    run = Run(config, run_dir, device, agent_name, agent_cfg, protocol, precision, int(config.get("seed", 0)), False)
+    try:
+        seed = check_seed(config.get("seed", 0))  # torch.manual_seed and numpy's seeding take no other
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    run = Run(config, run_dir, device, agent_name, agent_cfg, protocol, precision, seed, False)
+    try:  # a folder another trainer writes to is refused before any of its files is read
+        check_unlocked(run_dir)
+    except FolderInUse as err:
+        raise ConfigError(str(err)) from None
     resume = config.get("resume", False)
     if resume not in (True, False, "auto"):
         raise ConfigError(f"resume must be true, false or auto, got {resume!r}")
@@ -227,6 +246,23 @@ def prepare_run(cfg: DictConfig | Mapping[str, Any], run_dir: Path) -> Run:
         raise ConfigError(f"resume=true but there is no {CHECKPOINT} in {run_dir}")
     run.resume = resume
     return run
+
+
+@contextmanager
+def hold_run_folder(run_dir: Path) -> Iterator[None]:
+    """Create ``run_dir`` and hold its lock (:class:`~hyperrl.runlock.RunFolderLock`) while the block runs.
+
+    A second trainer on the folder is refused with a :class:`ConfigError` naming the folder and the holder's pid.
+    """
+    run_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        lock = RunFolderLock(run_dir).__enter__()
+    except FolderInUse as err:
+        raise ConfigError(str(err)) from None
+    try:
+        yield
+    finally:
+        lock.__exit__(None, None, None)
 
 
 def _resolved(cfg: DictConfig | Mapping[str, Any]) -> dict[str, Any]:
