@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from omegaconf import OmegaConf
 from smoke_config import ROOT
 from test_bad_input import one_error_line, run_train, snapshot
 
@@ -111,7 +112,7 @@ COMMITTED_ACTORS = sorted((ROOT / "docs" / "results").rglob("actor.pt"))
 def test_every_committed_policy_file_still_loads():
     for path in COMMITTED_ACTORS:
         policy = load_policy(path)
-        assert policy.record["agent"] == path.parent.parent.name, path
+        assert policy.record["agent"] == OmegaConf.load(path.parent / "config.yaml").agent.name, path
 
 
 @pytest.mark.skipif(not COMMITTED_ACTORS, reason="no committed run folders")
