@@ -26,7 +26,7 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, open_dict
 
-from hyperrl.cli import fail
+from hyperrl.cli import UsageError, check_output_folder, fail, os_error
 from hyperrl.config_schema import check_env_config, describe, one_line
 from hyperrl.trainer import ConfigError, train
 
@@ -156,6 +156,10 @@ def preflight(argv: list[str]) -> None:
                 check_env_config(task.env)  # a system named by import path: its keys against its constructor
             except ValueError as err:
                 raise ConfigError(str(err)) from None
+            try:  # Hydra would create it with a traceback; a probe that leaves nothing behind
+                check_output_folder(run_dir, "hydra.sweep.dir" if "MULTI" in str(cfg.hydra.mode) else "hydra.run.dir")
+            except UsageError as err:
+                raise ConfigError(str(err)) from None
             train(task, run_dir, check_only=True)
         except ConfigError as err:
             raise ConfigError(f"{describe(task)}: {err}" if len(runs) > 1 else str(err)) from None
@@ -172,6 +176,10 @@ def main(cfg: DictConfig) -> None:
         summary = train(cfg, run_dir)
     except ConfigError as err:
         fail(str(err))
+    except OSError as err:  # no space, a file-size limit, no permission: the files written before stay intact
+        resumable = (run_dir / "checkpoint.pt").exists()
+        hint = "; once it can be written, resume=true continues from the last checkpoint" if resumable else ""
+        fail(f"cannot write {err.filename or run_dir}: {os_error(err)}{hint}")
     if summary.get("skipped"):
         logging.getLogger("train").info("finished before, skipped: %s", run_dir)
         return
