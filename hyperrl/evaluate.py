@@ -320,7 +320,13 @@ def main(argv: list[str] | None = None) -> int:
     try:  # every file is written beside its name and renamed: a failed write leaves no half-written file
         args.out.mkdir(parents=True, exist_ok=True)
         _figures(
-            runs, axes, values, args.out, rollouts=not args.no_rollouts, max_steps=args.max_steps, transform=make_transform
+            runs,
+            axes,
+            values,
+            args.out,
+            rollouts=not args.no_rollouts,
+            max_steps=args.max_steps,
+            transform=make_transform,
         )
         _write_csv(args.out / "generalization.csv", header, rows)
         with replacing(args.out / "evaluation.json") as tmp:
