@@ -8,7 +8,8 @@ defaults:
 
 seed: 0
 device: auto          # auto | cpu | cuda | cuda:1 ...
-precision: fp32       # fp32 | bf16 (autocast in the networks) | bf16-matmul: README "Precision"
+params_source: "true"  # what the policy sees of mu: true | nominal | noisy:SIGMA | learned:PATH (docs/estimation.md)
+precision: fp32       # fp32 | bf16 (autocast in the networks) | bf16-matmul: docs/precision.md
 torch_threads: 1      # intra-op threads on CPU; measured: 2 threads are 5-10x slower once another process shares 2 cores
 resume: false         # true: continue from checkpoint.pt in hydra.run.dir
 

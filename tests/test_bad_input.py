@@ -348,6 +348,7 @@ def test_committed_runs_still_match_their_composed_config():
             previous = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
             overrides = [f"env={previous['env']['name']}", f"agent={previous['agent']['name']}"]
             overrides += [f"protocol={previous['protocol']['name']}", f"seed={previous['seed']}"]
+            overrides += [f"precision={previous.get('precision', 'fp32')}"]
             assert trainer._same_run(previous, _plain(compose("config", overrides=overrides))), path
 
 
