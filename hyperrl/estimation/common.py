@@ -63,9 +63,14 @@ def nominal_params(env: ParametricEnv) -> torch.Tensor:
 def widened_config(env_cfg: Mapping[str, Any], margin: float) -> dict[str, Any]:
     """``env_cfg`` with every physical parameter's range widened by ``margin`` of its width on each side.
 
+    A range that lies in ``[0, inf)`` stays there (an amplitude or a frequency does not change sign; the gyre
+    refuses negative ones).
+
     Example:
         >>> widened_config({"name": "ks_param", "system": "ks", "nu_range": [-0.25, 0.25]}, 0.25)["nu_range"]
         [-0.375, 0.375]
+        >>> widened_config({"name": "g", "system": "gyre", "omega_range": [0.6, 3.1]}, 0.25)["omega_range"]
+        [0.0, 3.725]
     """
     if not margin >= 0:
         raise ValueError(f"the margin must be >= 0, got {margin}")
@@ -73,5 +78,6 @@ def widened_config(env_cfg: Mapping[str, Any], margin: float) -> dict[str, Any]:
     cfg = dict(env_cfg)
     for name, (low, high) in zip(env.physical_params, training_ranges(env).tolist(), strict=True):
         width = high - low
-        cfg[f"{name}_range"] = [low - margin * width, high + margin * width]
+        widened_low = low - margin * width
+        cfg[f"{name}_range"] = [max(widened_low, 0.0) if low >= 0 else widened_low, high + margin * width]
     return cfg
