@@ -113,7 +113,11 @@ def _cli(module: str, *args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", module, *args], capture_output=True, text=True, cwd=ROOT)
 
 
-@pytest.mark.parametrize("source", ["foo", "noisy:-1", "learned:/nope.pt"])
+# Each case starts a CLI process (about 10 s): one in the default suite, the others with -m slow.
+@pytest.mark.parametrize(
+    "source",
+    ["foo", pytest.param("noisy:-1", marks=pytest.mark.slow), pytest.param("learned:/nope.pt", marks=pytest.mark.slow)],
+)
 def test_evaluate_bad_params_source_is_one_line(tmp_path, source):
     run = ROOT / "docs/results/cpu-quick/runs/gyre_param/td3/seed0"
     done = _cli("hyperrl.evaluate", str(run), "--out", str(tmp_path / "out"), "--params", source)
@@ -124,8 +128,10 @@ def test_evaluate_bad_params_source_is_one_line(tmp_path, source):
 @pytest.mark.parametrize(
     "args",
     [["fit", "--env", "nope", "--window", "5"], ["fit", "--env", "gyre_param", "--window", "0"],
-     ["accuracy", "--env", "gyre_param", "--windows", "5", "--learned", "/nope.pt"],
-     ["robustness", "docs/results/cpu-quick/runs/gyre_param/td3/seed0", "--sources", "noisy:-1"]],
+     pytest.param(["accuracy", "--env", "gyre_param", "--windows", "5", "--learned", "/nope.pt"],
+                  marks=pytest.mark.slow),
+     pytest.param(["robustness", "docs/results/cpu-quick/runs/gyre_param/td3/seed0", "--sources", "noisy:-1"],
+                  marks=pytest.mark.slow)],
 )  # fmt: skip
 def test_estimation_cli_bad_input_is_one_line(tmp_path, args):
     done = _cli("hyperrl.estimation", *args, "--out", str(tmp_path / "out"))

@@ -52,6 +52,7 @@ def test_the_trained_policy_and_its_env_rebuild_from_the_run(trained):
     assert rollout["next", "reward"].shape == (3, 50, 1) and torch.isfinite(rollout["next", "reward"]).all()
 
 
+@pytest.mark.slow  # 33 s: three CLIs on the trained run; the training through train.py stays in the default suite
 def test_evaluate_report_and_the_gap_to_lqr_run_on_it(trained, tmp_path):
     out = tmp_path / "eval"
     proc = run(sys.executable, "-m", "hyperrl.evaluate", str(trained), "--out", str(out), "--cells", "2",
