@@ -239,7 +239,7 @@ def damage(checkpoint: Path, how: str) -> None:
     elif how == "garbage":
         checkpoint.write_bytes(b"not a torch file\n" * 50)
     elif how == "another version":
-        data = torch.load(checkpoint, weights_only=False)
+        data = torch.load(checkpoint, weights_only=True)
         torch.save({**data, "version": CHECKPOINT_VERSION + 1}, checkpoint)
     elif how == "not a checkpoint":
         torch.save({"weights": torch.zeros(3)}, checkpoint)

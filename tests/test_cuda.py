@@ -94,7 +94,7 @@ def test_smoke_run_and_resume_on_the_device(tmp_path, env, precision):
     trainer.train(make_cfg(*overrides), tmp_path / "full")
     reference = _rows(tmp_path / "full" / "metrics.csv")
     assert len(reference) == 6 and all(math.isfinite(float(r["return"])) for r in reference)
-    checkpoint = torch.load(tmp_path / "full" / "checkpoint.pt", map_location="cpu", weights_only=False)
+    checkpoint = torch.load(tmp_path / "full" / "checkpoint.pt", map_location="cpu", weights_only=True)
     assert checkpoint["progress"]["episodes"] == 6
 
     with killed_after_checkpoints(2):

@@ -56,7 +56,7 @@ def summary(path: Path) -> dict:
 def checkpoints_written(run_dir: Path) -> int:
     """The iteration of the run's last complete checkpoint (0 without one): where a resumed process starts."""
     path = run_dir / "checkpoint.pt"
-    return torch.load(path, weights_only=False)["progress"]["iteration"] if path.exists() else 0
+    return torch.load(path, weights_only=True)["progress"]["iteration"] if path.exists() else 0
 
 
 @pytest.mark.slow

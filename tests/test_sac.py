@@ -188,7 +188,7 @@ def test_smoke_run_of_both_sac_agents_on_every_env(tmp_path, agent, env):
     assert rows[-1]["actor_loss"] and rows[-1]["critic_loss"]  # the actor steps with every update
     evals = [r for r in rows if r["eval_return_mean"]]
     assert evals and summary["final_eval_return"] == pytest.approx(float(evals[-1]["eval_return_mean"]), rel=1e-5)
-    ckpt = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    ckpt = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
     assert len(ckpt["optimizers"]) == 3 and "log_alpha" in ckpt["loss"]
     assert any(k.startswith("target_qvalue") for k in ckpt["loss"])
     assert float(ckpt["loss"]["log_alpha"]) != 0.0  # log(alpha_init = 1) moved
@@ -211,8 +211,8 @@ def test_resume_after_checkpoint_matches_uninterrupted(tmp_path, agent, env):
     assert len(read_rows(tmp_path / "cut" / "metrics.csv")) < len(reference)
     trainer.train(make_cfg(f"env={env}", f"agent={agent}", longer, "resume=true"), tmp_path / "cut")
     assert read_rows(tmp_path / "cut" / "metrics.csv") == reference
-    full = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=False)["loss"]
-    cut = torch.load(tmp_path / "cut" / "checkpoint.pt", weights_only=False)["loss"]
+    full = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=True)["loss"]
+    cut = torch.load(tmp_path / "cut" / "checkpoint.pt", weights_only=True)["loss"]
     assert torch.equal(full["log_alpha"], cut["log_alpha"])
 
 
@@ -236,7 +236,7 @@ def test_load_policy_of_a_sac_run_is_deterministic(sac_run):
     torch.testing.assert_close(first["action"], second["action"], rtol=0, atol=0)
     torch.testing.assert_close(first["action"], torch.tanh(first["loc"]), rtol=0, atol=0)
     # the file holds the trained policy: same weights as the checkpoint's loss
-    ckpt = torch.load(run_dir / "checkpoint.pt", weights_only=False)["loss"]
+    ckpt = torch.load(run_dir / "checkpoint.pt", weights_only=True)["loss"]
     for key, value in policy.stochastic_actor.state_dict().items():
         assert torch.equal(value, ckpt[f"actor_network_params.{key}"]), key
 

@@ -95,7 +95,7 @@ def _platform() -> dict[str, str]:
 
 
 def _weights_sha256(path: Path) -> str:
-    state = torch.load(path, weights_only=False)["state_dict"]
+    state = torch.load(path, weights_only=True)["state_dict"]
     digest = hashlib.sha256()
     for key in sorted(state):
         digest.update(key.encode())

@@ -42,7 +42,7 @@ def test_smoke_run_every_agent_on_every_env(tmp_path, agent, env):
     )
     for name in ("checkpoint.pt", "config.yaml", "summary.json"):
         assert (tmp_path / name).exists()
-    ckpt = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    ckpt = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
     assert {"loss", "optimizers", "buffer", "rng", "progress", "config"} <= set(ckpt)
     assert any(k.startswith("target_") for k in ckpt["loss"])
 

@@ -130,7 +130,7 @@ def test_kill_between_metrics_and_checkpoint_loses_nothing(tmp_path, monkeypatch
     with pytest.raises(Interrupted):
         trainer.train(cfg, tmp_path / "cut")
     monkeypatch.setattr(persistence.MetricsCSV, "append", real_append)
-    ckpt = torch.load(tmp_path / "cut" / "checkpoint.pt", weights_only=False)
+    ckpt = torch.load(tmp_path / "cut" / "checkpoint.pt", weights_only=True)
     assert ckpt["progress"]["iteration"] == 1
     trainer.train(make_cfg("agent=td3", "resume=true"), tmp_path / "cut")
     assert read_rows(tmp_path / "cut" / "metrics.csv") == reference
@@ -152,5 +152,5 @@ def test_checkpoint_is_never_half_written(tmp_path, monkeypatch):
     with pytest.raises(Interrupted):
         trainer.train(cfg, tmp_path)
     monkeypatch.setattr(torch, "save", real_save)
-    ckpt = torch.load(tmp_path / "checkpoint.pt", weights_only=False)  # the first, intact checkpoint
+    ckpt = torch.load(tmp_path / "checkpoint.pt", weights_only=True)  # the first, intact checkpoint
     assert ckpt["progress"]["iteration"] == 1
