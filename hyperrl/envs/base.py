@@ -35,8 +35,6 @@ class ParametricEnv(EnvBase):
     params_dim: int
     action_dim: int
     param_names: tuple[str, ...]
-    #: The entries of ``param_names`` that are properties of the plant (unknown in practice), not of the task.
-    physical_params: tuple[str, ...] = ()
 
     # What the library needs to know about a system, declared by its class (docs/own-system.md).
     #: The short name ``system:`` takes in an env yaml (``"ks"``); ``None``: the class is named by import path.

@@ -41,7 +41,6 @@ class GyreEnv(ParametricEnv):
     obs_dim = 3
     action_dim = 2
     state_dim = 2
-    physical_params = ("A", "omega")
     system_name = "gyre"
     # The generalization maps' axes, wider than the training ranges on purpose.
     map_axes = (("A", 0.05, 0.6), ("omega", 0.3, 4.5))

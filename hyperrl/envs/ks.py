@@ -42,7 +42,6 @@ class KSEnv(ParametricEnv):
     param_names = ("y_ref", "nu")
     physical_params = ("nu",)
     params_dim = 2
-    physical_params = ("nu",)
     system_name = "ks"
     # The generalization maps' axes, wider than the training ranges on purpose.
     map_axes = (("nu", -0.5, 0.5), ("y_ref", -4.0, 4.0))
