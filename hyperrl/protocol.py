@@ -8,9 +8,28 @@ It imports nothing of the package, so that both can depend on it without an impo
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
+from typing import Any
 
-__all__ = ["ConfigError", "Protocol"]
+__all__ = ["ConfigError", "Protocol", "agent_label"]
+
+
+def agent_label(config: Mapping[str, Any]) -> str:
+    """How tables and figures name a run's agent: its name, plus what differs from a default run.
+
+    ``hyperl``; ``hyperl_bf16`` (``precision=bf16``); ``hyperl_noisy0.2`` and ``hyperl_learned``
+    (two-stage training, ``params_source=noisy:0.2`` or ``learned:PATH``).
+    """
+    label = str(config["agent"]["name"])
+    precision = str(config.get("precision", "fp32"))
+    if precision != "fp32":
+        label += f"_{precision}"
+    source = str(config.get("params_source", "true"))
+    if source != "true":
+        kind, _, value = source.partition(":")
+        label += f"_{kind}" + (value if kind == "noisy" else "")
+    return label
 
 
 class ConfigError(ValueError):

@@ -97,9 +97,10 @@ def test_sysid_recovers_A_and_omega_on_simulated_gyre_paths():
     assert (error[:, 2] < 1e-2).float().mean() >= 0.9 and (error[:, 3] < 5e-2).float().mean() >= 0.9
 
 
-@pytest.mark.xfail(reason="issue 19, open: at this tiny budget (256 episodes, 15 epochs) the OSI only ties nominal")
 def test_learned_estimator_beats_nominal_on_held_out_episodes(tmp_path):
-    estimator = fit_estimator(GYRE, 8, episodes=256, epochs=15, hidden=(64,), progress=False, seed=0)
+    # A small budget (about 4 s): the flow is linear in A, so A is learnt first; omega, which enters through
+    # sin(omega t) at the episode's absolute time, needs far more data (docs/estimation.md).
+    estimator = fit_estimator(GYRE, 8, episodes=512, epochs=20, hidden=(64,), progress=False, seed=0)
     estimator.save(tmp_path / "estimator.pt")
     loaded = type(estimator).load(tmp_path / "estimator.pt")
     data = simulate_windows(GYRE, 8, 128, seed=99, windows_per_episode=1)

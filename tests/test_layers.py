@@ -107,7 +107,8 @@ ALLOWED = {
     "hyperrl.agents": {"hyperrl.dynamics", "hyperrl.envs", "hyperrl.nets", "hyperrl.agents"},
     "hyperrl.protocol": set(),  # the run's contract: the trainer's layer and the schemas both build on it
     "hyperrl.cli": set(),  # one-line errors: every CLI (the report included) may use it
-    "hyperrl.report": {"hyperrl.report", "hyperrl.cli"},  # it reads run folders, nothing else of the package
+    # It reads run folders, nothing else of the package; the protocol names a run's agent (agent_label).
+    "hyperrl.report": {"hyperrl.report", "hyperrl.cli", "hyperrl.protocol"},
 }
 
 

@@ -41,6 +41,7 @@ from hyperrl.estimation.spec import ParamsSpec, make_params_transform, parse_par
 from hyperrl.estimation.sysid import SystemIdentification  # noqa: E402
 from hyperrl.evaluation import rollout_from, rollout_returns  # noqa: E402
 from hyperrl.policy import POLICY_FILE, load_policy  # noqa: E402
+from hyperrl.protocol import agent_label  # noqa: E402
 
 log = logging.getLogger("hyperrl.estimation")
 CONF_ENV = Path(__file__).resolve().parents[2] / "conf" / "env"
@@ -209,6 +210,11 @@ def _find_runs(paths: Sequence[Path]) -> list[Path]:
         if not below:
             raise UsageError(f"{path} holds no {POLICY_FILE}")
         found += below
+        # A study may commit the policy of some seeds only: say which finished runs cannot be measured.
+        without = sorted(p.parent for p in path.rglob("summary.json") if not (p.parent / POLICY_FILE).exists())
+        if without:
+            log.warning("skipped %d finished runs without %s: %s", len(without), POLICY_FILE,
+                        ", ".join(str(p.relative_to(path)) for p in without))  # fmt: skip
     return list(dict.fromkeys(found))
 
 
@@ -275,7 +281,7 @@ def _robustness(args) -> int:
                 r = returns[inside == flag]
                 if r.numel():
                     rows.append(
-                        [env_cfg["name"], config["agent"]["name"], config["seed"], spec.label,
+                        [env_cfg["name"], agent_label(config), config["seed"], spec.label,
                          spec.sigma if spec.kind == "noisy" else (0.0 if spec.kind == "true" else ""),
                          f"{float(r.mean()):.6g}", f"{float(r.std(unbiased=False)):.6g}", r.numel(), flag]
                     )  # fmt: skip
@@ -340,8 +346,8 @@ def _parser() -> OneLineArgumentParser:
     fit.add_argument("--window", type=int, required=True, help="steps of (observation, action) it reads")
     fit.add_argument("--out", type=Path, required=True, help="folder for estimator.pt")
     fit.add_argument("--policy", type=Path, default=None, help="a run whose actions half the episodes take")
-    fit.add_argument("--episodes", type=int, default=512, help="simulated episodes (512)")
-    fit.add_argument("--epochs", type=int, default=30)
+    fit.add_argument("--episodes", type=int, default=4096, help="simulated episodes (4096)")
+    fit.add_argument("--epochs", type=int, default=40)
     fit.add_argument("--hidden", type=int, nargs="+", default=[128, 128])
     fit.add_argument("--margin", type=float, default=DEFAULT_MARGIN, help="range widening each side (0.25)")
     acc = sub.add_parser("accuracy", help="estimation error against window length, in and out of range")

@@ -177,8 +177,10 @@ class EstimatedParams(ParamsSource):
     """The policy sees ``estimator``'s estimate from the episode's last ``window`` observations and actions.
 
     A rolling buffer of the last ``window`` (observation, action) pairs of each row lives in the transform.
-    Once a row's buffer is full, it is re-estimated every ``every`` steps (all due rows in one batched call);
-    until its first estimate a row sees the nominal parameters (the centre of the training range). The
+    A row is first estimated on the step its buffer fills, and re-estimated every ``every`` steps of the env's
+    clock after that (all due rows in one batched call: rows whose episodes restart at different steps do not
+    spread the estimates over every step); until its first estimate a row sees the nominal parameters (the
+    centre of the training range). The
     latest estimate of every row is kept as ``estimates`` and its history as ``history`` (for the accuracy plots
     when ``record=True``).
 
@@ -225,12 +227,15 @@ class EstimatedParams(ParamsSource):
         self._actions = torch.zeros(n, w, env.action_dim, dtype=env.dtype, device=env.device)
         self._last_observation = torch.zeros(n, env.obs_dim, dtype=env.dtype, device=env.device)
         self._count = torch.zeros(n, dtype=torch.long, device=env.device)
+        self._clock = 0
         self.estimates = self.nominal.expand(n, -1).clone()
 
     def _start(self, rows: torch.Tensor, true: torch.Tensor, tensordict_reset: TensorDictBase) -> None:
         observation = tensordict_reset.get("observation").reshape(self.n_envs, -1)
         self._last_observation = torch.where(rows[:, None], observation, self._last_observation)
         self._count = torch.where(rows, torch.zeros_like(self._count), self._count)
+        if bool(rows.all()):  # a full reset restarts the clock: the same start gives the same estimates
+            self._clock = 0
         self.estimates = torch.where(rows[:, None], self.nominal.expand_as(self.estimates), self.estimates)
 
     def _advance(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase, true: torch.Tensor) -> None:
@@ -239,7 +244,8 @@ class EstimatedParams(ParamsSource):
         self._actions = torch.cat((self._actions[:, 1:], action[:, None]), dim=1)
         self._last_observation = next_tensordict.get("observation").reshape(self.n_envs, -1)
         self._count += 1
-        due = (self._count >= self.window) & ((self._count - self.window) % self.every == 0)
+        self._clock += 1
+        due = (self._count == self.window) | ((self._count > self.window) & (self._clock % self.every == 0))
         if due.any():
             rows = due.nonzero().squeeze(-1)
             params = true[rows].clone()

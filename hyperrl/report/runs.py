@@ -16,7 +16,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import OmegaConf
+
+from hyperrl.protocol import agent_label
 
 __all__ = [
     "AGENT_ORDER",
@@ -105,12 +107,6 @@ def _float(value: object) -> float:
         return math.nan
 
 
-def _agent_label(cfg: DictConfig) -> str:
-    """The agent's name, with the precision appended where it is not float32 (``hyperl_bf16``)."""
-    precision = str(cfg.get("precision", "fp32"))
-    return str(cfg.agent.name) + ("" if precision == "fp32" else f"_{precision}")
-
-
 def _read_run(folder: Path) -> Run | None:
     metrics, config, summary_path = folder / "metrics.csv", folder / "config.yaml", folder / "summary.json"
     if not (metrics.exists() and config.exists()):
@@ -145,7 +141,7 @@ def _read_run(folder: Path) -> Run | None:
     return Run(
         path=folder,
         env=str(cfg.env.name),
-        agent=_agent_label(cfg),
+        agent=agent_label(cfg),
         protocol=str(cfg.protocol.name),
         seed=int(cfg.seed),
         warmup_episodes=int(cfg.protocol.warmup_episodes),
