@@ -49,6 +49,7 @@ ROBUSTNESS_COLUMNS = [
     "env", "agent", "seed", "params_source", "sigma", "return_mean", "return_std", "episodes", "in_training_range",
 ]  # fmt: skip
 REFERENCE_AGENT = "td3_nomu"
+RETURNS_FILE = "robustness_returns.jsonl"
 
 
 # ---------------------------------------------------------------------------- shared helpers
@@ -257,25 +258,34 @@ def _robustness(args) -> int:
     truth = start["params"][:, index].double()
     inside = ((truth >= ranges[:, 0]) & (truth <= ranges[:, 1])).all(-1)
     rows, errors = [], {}
-    partial = out / "robustness.partial.jsonl"  # resumable: one line per (run, source) done
+    # Every episode's return, one line per (run, source): the command resumes from it, and a later call with
+    # more runs measures only those. A line counts only under the same episodes and estimator settings.
+    returns_file = out / RETURNS_FILE
+    settings = {k: getattr(args, k) for k in ("episodes", "seed", "margin", "window", "every", "max_steps")}
     done = {}
-    if partial.exists():
-        for line in partial.read_text().splitlines():
+    if returns_file.exists():
+        for line in returns_file.read_text().splitlines():
             item = json.loads(line)
-            done[(item["run"], item["source"])] = item
+            if item.get("settings") == settings:
+                done[(item["run"], item["source"])] = item
     for run in tqdm(runs, desc="runs", unit="run"):
         config = configs[run]
         policy = load_policy(run)
         for spec in specs:
             key = (str(run), spec.label)
             if key not in done:
-                returns, history = _rollout_under(env_cfg, policy, spec, start, args)
-                done[key] = {"run": str(run), "source": spec.label, "returns": returns.tolist()}
-                if history is not None and spec.label not in errors:
-                    error = (history.double() - truth).abs() / (ranges[:, 1] - ranges[:, 0])
-                    errors[spec.label] = error.mean(-1)  # (T, episodes): mean over the physical parameters
-                with open(partial, "a") as fh:
+                returns, history, alive = _rollout_under(env_cfg, policy, spec, start, args)
+                done[key] = {"run": str(run), "source": spec.label, "settings": settings, "returns": returns.tolist()}
+                if history is not None:  # per step: |estimate - true| / width, over the parameters and the
+                    # episodes not yet ended (after its end, a row runs an episode of another mu)
+                    error = ((history.double() - truth).abs() / (ranges[:, 1] - ranges[:, 0])).mean(-1)
+                    alive = alive[: len(error)]
+                    curve = (error * alive).sum(-1) / alive.sum(-1).clamp(min=1)
+                    done[key]["estimation_error"] = curve[alive.any(-1)].tolist()
+                with open(returns_file, "a") as fh:
                     fh.write(json.dumps(done[key]) + "\n")
+            if "estimation_error" in done[key] and spec.label not in errors:
+                errors[spec.label] = np.asarray(done[key]["estimation_error"])
             returns = torch.tensor(done[key]["returns"], dtype=torch.float64)
             for flag in (True, False):
                 r = returns[inside == flag]
@@ -287,7 +297,6 @@ def _robustness(args) -> int:
                     )  # fmt: skip
     _write_csv(out / "robustness.csv", ROBUSTNESS_COLUMNS, rows)
     _figures(rows, errors, out, env_cfg["name"])
-    partial.unlink(missing_ok=True)
     log.info("wrote %s (%d runs x %d sources x %d episodes)", out / "robustness.csv", len(runs), len(specs),
              args.episodes)  # fmt: skip
     return 0
@@ -303,7 +312,9 @@ def _rollout_under(env_cfg, policy, spec: ParamsSpec, start, args):
     history = None
     if isinstance(transform, EstimatedParams) and transform.history:
         history = torch.stack(transform.history)  # (T, episodes, n_physical)
-    return rollout_returns(rollout)["return"].double(), history
+    done = rollout["next", "done"].squeeze(-1).int()
+    alive = (torch.cumsum(done, dim=-1) - done) == 0  # (episodes, T): up to and including the first done
+    return rollout_returns(rollout)["return"].double(), history, alive.T.double()
 
 
 def _figures(rows, errors, out: Path, env_name: str) -> None:
@@ -330,7 +341,7 @@ def _figures(rows, errors, out: Path, env_name: str) -> None:
     _save(fig, out / f"robustness_{env_name}.png")
     fig, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
     for label, error in errors.items():
-        ax.plot(np.arange(1, error.shape[0] + 1), error.mean(-1).numpy(), label=label)
+        ax.plot(np.arange(1, len(error) + 1), error, label=label)
     ax.set(xlabel="time step", ylabel="|estimate - true| / range width (mean)", title=f"{env_name}: estimation error")
     if errors:
         ax.legend(fontsize=8)

@@ -1,17 +1,45 @@
 #!/usr/bin/env bash
-# Issue 19 study: the committed policies of gyre_param and ks_param under true, nominal, noisy, sysid and learned mu.
-# Resumable per run: robustness keeps robustness.partial.jsonl and skips the (run, source) pairs already done.
+# Issue 19 study: the committed policies under true, nominal, noisy, sysid and learned mu, and two-stage training.
+#   bash docs/results/cpu-quick/unknown-mu/run.sh [STAGE...] with ENVS="gyre_param ks_param" (the default)
+# Stages (all by default, in this order):
+#   estimator   fit the learned estimator (window 20; half the episodes act by the committed td3 seed-0 policy)
+#   accuracy    estimation error against window length, in and out of the training range
+#   two-stage   train hyperl seeds 0-2 with params_source=noisy:0.2 and with learned:<the estimator>
+#   robustness  every committed run with an actor.pt, and the two-stage runs, under each source of mu
+# Every stage is resumable: fit and accuracy are skipped when their file exists, training runs resume
+# (resume=auto), robustness keeps robustness_returns.jsonl and measures only the (run, source) pairs it lacks.
 set -euo pipefail
 OUT=docs/results/cpu-quick/unknown-mu
 RUNS=docs/results/cpu-quick/runs
 EPISODES=${EPISODES:-64}
-for env in gyre_param ks_param; do
-  [ -f $OUT/$env/estimator_w20/estimator.pt ] || \
-    python -m hyperrl.estimation fit --env $env --window 20 --out $OUT/$env/estimator_w20 --episodes 512 --epochs 30
-  python -m hyperrl.estimation accuracy --env $env --windows 5 10 20 40 --out $OUT/$env \
-    --learned $OUT/$env/estimator_w20/estimator.pt --episodes 256
-  agents=""
-  for a in hyperl hyperl_sac td3 td3_huber td3_2layers sac td3_nomu; do agents="$agents $RUNS/$env/$a"; done
-  python -m hyperrl.estimation robustness $agents --out $OUT/$env --episodes $EPISODES \
-    --sources nominal sysid learned:$OUT/$env/estimator_w20/estimator.pt --window 20 --every 20
+ENVS=${ENVS:-"gyre_param ks_param"}
+STAGES=${*:-estimator accuracy two-stage robustness}
+export OMP_NUM_THREADS=1
+
+for env in $ENVS; do
+  estimator=$OUT/$env/estimator_w20/estimator.pt
+  for stage in $STAGES; do
+    case $stage in
+      estimator)
+        [ -f "$estimator" ] || python -m hyperrl.estimation fit --env $env --window 20 --out $(dirname $estimator) \
+          --policy $RUNS/$env/td3/seed0 ;;
+      accuracy)
+        [ -f $OUT/$env/accuracy_$env.csv ] || python -m hyperrl.estimation accuracy --env $env \
+          --windows 5 10 20 40 --out $OUT/$env --learned $estimator --episodes 256 ;;
+      two-stage)
+        for source in noisy:0.2 learned:$estimator; do
+          label=$(python -c "import sys; k, _, v = sys.argv[1].partition(':'); print(k + (v if k == 'noisy' else ''))" $source)
+          python train.py env=$env agent=hyperl seed=0,1,2 params_source=$source resume=auto torch_threads=1 \
+            collector.reset_at_each_iter=true logger.progress=false logger.wandb.mode=disabled hydra/launcher=joblib \
+            hydra.launcher.n_jobs=1 hydra.sweep.dir=$OUT/runs "hydra.sweep.subdir=$env/hyperl_$label/seed\${seed}" -m
+        done ;;
+      robustness)
+        runs=""
+        for a in hyperl hyperl_sac td3 td3_huber td3_2layers sac td3_nomu; do runs="$runs $RUNS/$env/$a"; done
+        [ -d $OUT/runs/$env ] && runs="$runs $OUT/runs/$env"
+        python -m hyperrl.estimation robustness $runs --out $OUT/$env --episodes $EPISODES \
+          --sources nominal sysid learned:$estimator --window 20 --every 100 ;;
+      *) echo "error: unknown stage $stage" >&2; exit 2 ;;
+    esac
+  done
 done
