@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import subprocess
 import sys
 
@@ -138,3 +139,33 @@ def test_estimation_cli_bad_input_is_one_line(tmp_path, args):
     done = _cli("hyperrl.estimation", *args, "--out", str(tmp_path / "out"))
     assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
     assert done.stderr.startswith("error: ") and not (tmp_path / "out").exists()
+
+
+def test_robustness_writes_its_table_and_measures_only_what_it_lacks(tmp_path):
+    from hyperrl.estimation.__main__ import RETURNS_FILE, main
+
+    runs = ROOT / "docs/results/cpu-quick/runs/gyre_param"
+    common = ["--out", str(tmp_path), "--episodes", "4", "--max-steps", "30", "--sigmas", "0", "0.1"]
+    assert main(["robustness", str(runs / "td3/seed0"), *common]) == 0
+    lines = (tmp_path / RETURNS_FILE).read_text().splitlines()
+    assert len(lines) == 3  # true, noisy:0.1, nominal
+    assert main(["robustness", str(runs / "td3/seed0"), str(runs / "td3_nomu/seed0"), *common]) == 0
+    assert (tmp_path / RETURNS_FILE).read_text().splitlines()[:3] == lines  # kept, not measured again
+    assert len((tmp_path / RETURNS_FILE).read_text().splitlines()) == 6
+    with open(tmp_path / "robustness.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert {(r["agent"], r["params_source"]) for r in rows} == {
+        (a, s) for a in ("td3", "td3_nomu") for s in ("true", "noisy:0.1", "nominal")
+    }
+    assert sum(int(r["episodes"]) for r in rows if r["agent"] == "td3" and r["params_source"] == "true") == 4
+    assert (tmp_path / "robustness_gyre_param.png").exists() and (tmp_path / "estimation_error_gyre_param.png").exists()
+
+
+def test_agent_label_names_precision_and_two_stage_runs():
+    from hyperrl.protocol import agent_label
+
+    agent = {"agent": {"name": "hyperl"}}
+    assert agent_label(agent) == "hyperl"
+    assert agent_label({**agent, "precision": "bf16"}) == "hyperl_bf16"
+    assert agent_label({**agent, "params_source": "noisy:0.2"}) == "hyperl_noisy0.2"
+    assert agent_label({**agent, "params_source": "learned:/x/estimator.pt"}) == "hyperl_learned"
