@@ -264,7 +264,11 @@ def _robustness(args) -> int:
     settings = {k: getattr(args, k) for k in ("episodes", "seed", "margin", "window", "every", "max_steps")}
     done = {}
     if returns_file.exists():
-        for line in returns_file.read_text().splitlines():
+        text = returns_file.read_text()
+        if not text.endswith("\n"):  # the line being written when the command was killed: measured again
+            text = text[: text.rfind("\n") + 1]
+            returns_file.write_text(text)
+        for line in text.splitlines():
             item = json.loads(line)
             if item.get("settings") == settings:
                 done[(item["run"], item["source"])] = item

@@ -13,6 +13,8 @@ OUT=docs/results/cpu-quick/unknown-mu
 RUNS=docs/results/cpu-quick/runs
 EPISODES=${EPISODES:-64}
 ENVS=${ENVS:-"gyre_param ks_param"}
+SEEDS=${SEEDS:-}  # robustness: these seeds of each agent only ("0 1 2"); empty: every seed with an actor.pt
+EVERY=${EVERY:-100}  # robustness: steps between two estimates of sysid and learned
 STAGES=${*:-estimator accuracy two-stage robustness}
 export OMP_NUM_THREADS=1
 
@@ -35,10 +37,15 @@ for env in $ENVS; do
         done ;;
       robustness)
         runs=""
-        for a in hyperl hyperl_sac td3 td3_huber td3_2layers sac td3_nomu; do runs="$runs $RUNS/$env/$a"; done
-        [ -d $OUT/runs/$env ] && runs="$runs $OUT/runs/$env"
+        for a in hyperl hyperl_sac td3 td3_huber td3_2layers sac td3_nomu; do
+          if [ -z "$SEEDS" ]; then runs="$runs $RUNS/$env/$a"; continue; fi
+          for k in $SEEDS; do
+            if [ -f $RUNS/$env/$a/seed$k/actor.pt ]; then runs="$runs $RUNS/$env/$a/seed$k"; fi
+          done
+        done
+        if [ -d $OUT/runs/$env ]; then runs="$runs $OUT/runs/$env"; fi
         python -m hyperrl.estimation robustness $runs --out $OUT/$env --episodes $EPISODES \
-          --sources nominal sysid learned:$estimator --window 20 --every 100 ;;
+          --sources nominal sysid learned:$estimator --window 20 --every $EVERY ;;
       *) echo "error: unknown stage $stage" >&2; exit 2 ;;
     esac
   done
