@@ -152,10 +152,6 @@ def test_robustness_writes_its_table_and_measures_only_what_it_lacks(tmp_path):
     assert main(["robustness", str(runs / "td3/seed0"), str(runs / "td3_nomu/seed0"), *common]) == 0
     assert (tmp_path / RETURNS_FILE).read_text().splitlines()[:3] == lines  # kept, not measured again
     assert len((tmp_path / RETURNS_FILE).read_text().splitlines()) == 6
-    with open(tmp_path / RETURNS_FILE, "a") as fh:  # a kill in the middle of a line
-        fh.write('{"run": "td3')
-    assert main(["robustness", str(runs / "td3/seed0"), *common]) == 0
-    assert len((tmp_path / RETURNS_FILE).read_text().splitlines()) == 6
     with open(tmp_path / "robustness.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert {(r["agent"], r["params_source"]) for r in rows} == {
@@ -163,6 +159,10 @@ def test_robustness_writes_its_table_and_measures_only_what_it_lacks(tmp_path):
     }
     assert sum(int(r["episodes"]) for r in rows if r["agent"] == "td3" and r["params_source"] == "true") == 4
     assert (tmp_path / "robustness_gyre_param.png").exists() and (tmp_path / "estimation_error_gyre_param.png").exists()
+    with open(tmp_path / RETURNS_FILE, "a") as fh:  # a kill in the middle of a line
+        fh.write('{"run": "td3')
+    assert main(["robustness", str(runs / "td3/seed0"), *common]) == 0
+    assert len((tmp_path / RETURNS_FILE).read_text().splitlines()) == 6
 
 
 def test_agent_label_names_precision_and_two_stage_runs():
