@@ -121,6 +121,19 @@ def test_check_env_specs_and_the_contract():
     assert env.physical_params == ("lam", "c") == env.param_names
 
 
+def test_noisy_mu_works_and_sysid_says_in_one_line_that_the_system_has_no_identification_problem():
+    from torchrl.envs import TransformedEnv
+
+    from hyperrl.estimation import make_params_transform
+
+    cfg = {"name": "rd", "system": "reaction_diffusion.ReactionDiffusionEnv"}
+    env = TransformedEnv(make_env(cfg, batch_size=4, seed=0), make_params_transform("noisy:0.1", cfg))
+    td = env.rollout(3)
+    assert not torch.equal(td["params"], td["true_params"])
+    with pytest.raises(ValueError, match="ReactionDiffusionEnv has no identification problem"):
+        make_params_transform("sysid", cfg)
+
+
 @pytest.mark.parametrize(
     "kwargs, message",
     [

@@ -17,7 +17,7 @@ import torch
 
 from hyperrl.dynamics import gyre_step
 from hyperrl.envs import GyreEnv, KSEnv, ParametricEnv
-from hyperrl.envs.factory import import_object
+from hyperrl.envs.factory import import_object, system_label
 
 __all__ = ["GyreModel", "KSModel", "PlanningModel", "planning_model", "planning_model_class", "horizon_return"]
 
@@ -182,11 +182,6 @@ class KSModel:
 
 
 PlanningModel = GyreModel | KSModel
-
-
-def system_label(cls: type[ParametricEnv]) -> str:
-    """How messages name a system: its short name, else its import path."""
-    return cls.system_name or f"{cls.__module__}.{cls.__qualname__}"
 
 
 def planning_model_class(env_cls: type[ParametricEnv]) -> type:

@@ -48,6 +48,9 @@ class ParametricEnv(EnvBase):
     physical_params: tuple[str, ...] = ()
     #: Import path of the planning model of :mod:`hyperrl.control` (a class with ``from_env(env)``); ``None``: none.
     planning_model: ClassVar[str | None] = None
+    #: Import path of the system-identification problem of :mod:`hyperrl.estimation` (a class built as
+    #: ``cls(env)``, with ``start_quantiles``, ``initial_extra`` and ``loss``); ``None``: no ``sysid``.
+    identification_problem: ClassVar[str | None] = None
     #: Import path of a function ``(env_cfg, policies, max_steps) -> {name: Figure}`` drawing example rollouts
     #: (``python -m hyperrl.evaluate``); ``None``: no rollout figures.
     rollout_figures: ClassVar[str | None] = None

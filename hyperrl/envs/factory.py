@@ -18,7 +18,9 @@ from hyperrl.envs.base import ParametricEnv
 from hyperrl.envs.gyre import GyreEnv
 from hyperrl.envs.ks import KSEnv
 
-__all__ = ["SYSTEMS", "make_env", "resolve_system", "import_object", "env_keywords", "TRAINER_SET_ENV_ARGS"]
+__all__ = [
+    "SYSTEMS", "make_env", "resolve_system", "import_object", "system_label", "env_keywords", "TRAINER_SET_ENV_ARGS",
+]  # fmt: skip
 
 # The library's own systems, registered under the short names they declare themselves.
 SYSTEMS: dict[str, type[ParametricEnv]] = {cls.system_name: cls for cls in (KSEnv, GyreEnv)}  # type: ignore[misc]
@@ -44,6 +46,11 @@ def import_object(path: str) -> Any:
         return getattr(module, attribute)
     except AttributeError:
         raise ValueError(f"module {module_name!r} has no {attribute!r} (for {path!r})") from None
+
+
+def system_label(cls: type[ParametricEnv]) -> str:
+    """How messages name a system: its short name, else its import path."""
+    return cls.system_name or f"{cls.__module__}.{cls.__qualname__}"
 
 
 def resolve_system(system: Any) -> type[ParametricEnv]:

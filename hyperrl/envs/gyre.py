@@ -46,6 +46,7 @@ class GyreEnv(ParametricEnv):
     map_axes = (("A", 0.05, 0.6), ("omega", 0.3, 4.5))
     map_episodes_per_cell = 32
     planning_model = "hyperrl.control.models.GyreModel"
+    identification_problem = "hyperrl.estimation.sysid.GyrePathFit"
     rollout_figures = "hyperrl.plots.gyre_rollout_figures"
 
     def __init__(

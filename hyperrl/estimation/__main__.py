@@ -33,7 +33,7 @@ from torchrl.envs import TransformedEnv  # noqa: E402
 from tqdm.auto import tqdm  # noqa: E402
 
 from hyperrl.cli import OneLineArgumentParser, UsageError, fail  # noqa: E402
-from hyperrl.envs import SYSTEMS, make_env  # noqa: E402
+from hyperrl.envs import make_env  # noqa: E402
 from hyperrl.estimation.common import DEFAULT_MARGIN, physical_index, training_ranges, widened_config  # noqa: E402
 from hyperrl.estimation.learned import ESTIMATOR_FILE, LearnedEstimator, fit_estimator, simulate_windows  # noqa: E402
 from hyperrl.estimation.sources import EstimatedParams  # noqa: E402
@@ -61,8 +61,6 @@ def load_env_config(name: str) -> dict[str, Any]:
         raise UsageError(f"unknown env {name!r}: no {path}; known envs: {', '.join(known)}")
     cfg = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
     cfg.pop("defaults", None)
-    if cfg.get("system") not in SYSTEMS:
-        raise UsageError(f"{path}: unknown system {cfg.get('system')!r}")
     try:
         make_env(cfg, batch_size=1, seed=0)
     except ValueError as err:

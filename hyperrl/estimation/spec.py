@@ -9,6 +9,7 @@ from typing import Any
 
 from torchrl.envs import Transform
 
+from hyperrl.envs.factory import resolve_system, system_label
 from hyperrl.estimation.learned import LearnedEstimator
 from hyperrl.estimation.sources import EstimatedParams, NoisyParams, NominalParams
 from hyperrl.estimation.sysid import SystemIdentification
@@ -37,7 +38,14 @@ class ParamsSpec:
         return self.kind
 
     def check_env(self, env_cfg: Mapping[str, Any]) -> None:
-        """A learned estimator must be of the env's system (a ``ValueError`` otherwise)."""
+        """A learned estimator must be of the env's system; sysid needs the system's identification problem.
+
+        Raises ``ValueError`` otherwise.
+        """
+        if self.kind == "sysid":
+            cls = resolve_system(env_cfg.get("system"))
+            if cls.identification_problem is None:
+                raise ValueError(f"{system_label(cls)} has no identification problem: sysid cannot estimate its mu")
         if self.estimator is not None and self.estimator.env_cfg.get("system") != env_cfg.get("system"):
             raise ValueError(
                 f"the estimator {self.path} is for system {self.estimator.env_cfg.get('system')!r}, "

@@ -24,6 +24,7 @@ from tensordict import TensorDictBase
 
 from hyperrl.dynamics import DOMAIN, KSSolver, gyre_step
 from hyperrl.envs import GyreEnv, KSEnv, ParametricEnv
+from hyperrl.envs.factory import import_object, system_label
 from hyperrl.estimation.base import Estimator
 from hyperrl.estimation.common import DEFAULT_MARGIN
 
@@ -97,12 +98,14 @@ class SystemIdentification(Estimator):
 
 
 def identification_problem(env: ParametricEnv):
-    """The fitting problem of ``env``'s system: a :class:`GyrePathFit` or a :class:`KSStateFit`."""
-    if isinstance(env, GyreEnv):
-        return GyrePathFit(env)
-    if isinstance(env, KSEnv):
-        return KSStateFit(env)
-    raise TypeError(f"hyperrl.estimation: no identification problem for {type(env).__name__}")
+    """The fitting problem ``env``'s class names (``identification_problem``), built on ``env``.
+
+    Raises ``ValueError`` ``<system> has no identification problem`` for a class that names none.
+    """
+    path = type(env).identification_problem
+    if path is None:
+        raise ValueError(f"{system_label(type(env))} has no identification problem (sysid)")
+    return import_object(path)(env)
 
 
 class GyrePathFit:
