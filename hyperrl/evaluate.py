@@ -37,6 +37,7 @@ from tqdm.auto import tqdm  # noqa: E402
 
 from hyperrl.atomic import replacing  # noqa: E402
 from hyperrl.cli import OneLineArgumentParser, UsageError, check_output_folder, fail, os_error  # noqa: E402
+from hyperrl.dynamics._checks import check_seed  # noqa: E402
 from hyperrl.envs import resolve_system  # noqa: E402
 from hyperrl.envs.factory import env_keywords, import_object  # noqa: E402
 from hyperrl.estimation import make_params_transform, parse_params_source  # noqa: E402
@@ -157,6 +158,10 @@ def _parse(argv: list[str] | None):
         raise UsageError(f"--window must be >= 2 and --every >= 1, got {args.window} and {args.every}")
     if args.cells < 1:
         raise UsageError(f"--cells must be >= 1, got {args.cells}: the grid would be empty")
+    try:
+        check_seed(args.seed, "--seed")
+    except ValueError as err:
+        raise UsageError(str(err)) from None
     for name in ("episodes_per_cell", "max_steps", "threads"):
         value = getattr(args, name)
         if value is not None and value < 1:

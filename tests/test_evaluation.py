@@ -176,8 +176,9 @@ def test_cli_draws_the_ks_controlled_solution(trained, tmp_path):
 
 @pytest.mark.parametrize(
     "case",
-    ["no policy", "different envs", "empty grid", "missing folder", "bad episodes"],
-)
+    ["no policy", "different envs", "empty grid", "missing folder", "bad episodes",
+     pytest.param("negative seed", marks=pytest.mark.slow)],
+)  # fmt: skip
 def test_cli_bad_input_is_one_line_and_writes_nothing(trained, tmp_path, case):
     out = tmp_path / "out"
     empty = tmp_path / "empty"
@@ -189,6 +190,7 @@ def test_cli_bad_input_is_one_line_and_writes_nothing(trained, tmp_path, case):
         "empty grid": [str(trained["gyre_param/td3"]), "--cells", "0"],
         "missing folder": [str(tmp_path / "nope")],
         "bad episodes": [str(trained["gyre_param/td3"]), "--episodes-per-cell", "0"],
+        "negative seed": [str(trained["gyre_param/td3"]), "--seed", "-1"],
     }[case]
     done = _cli(*args, "--out", str(out))
     assert done.returncode == 2

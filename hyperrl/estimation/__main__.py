@@ -33,6 +33,7 @@ from torchrl.envs import TransformedEnv  # noqa: E402
 from tqdm.auto import tqdm  # noqa: E402
 
 from hyperrl.cli import OneLineArgumentParser, UsageError, fail  # noqa: E402
+from hyperrl.dynamics._checks import check_seed  # noqa: E402
 from hyperrl.envs import make_env  # noqa: E402
 from hyperrl.estimation.common import DEFAULT_MARGIN, physical_index, training_ranges, widened_config  # noqa: E402
 from hyperrl.estimation.learned import ESTIMATOR_FILE, LearnedEstimator, fit_estimator, simulate_windows  # noqa: E402
@@ -394,6 +395,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         _positive(args.max_steps, "max-steps")
         _positive(args.threads, "threads")
+        try:
+            check_seed(args.seed, "--seed")
+        except ValueError as err:
+            raise UsageError(str(err)) from None
         return {"fit": _fit, "accuracy": _accuracy, "robustness": _robustness}[args.command](args)
     except UsageError as err:
         fail(str(err))
