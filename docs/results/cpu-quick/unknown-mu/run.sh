@@ -2,7 +2,8 @@
 # Issue 19 study: the committed policies under true, nominal, noisy, sysid and learned mu, and two-stage training.
 #   bash docs/results/cpu-quick/unknown-mu/run.sh [STAGE...] with ENVS="gyre_param ks_param" (the default)
 # Stages (all by default, in this order):
-#   estimator   fit the learned estimator (window 20; half the episodes act by the committed td3 seed-0 policy)
+#   estimator   fit the learned estimator (window 20; half the episodes act by a committed seed-0 MLP policy:
+#               td3 on the gyre, sac on KS, whose td3 seed 0 diverged)
 #   accuracy    estimation error against window length, in and out of the training range
 #   two-stage   train hyperl seeds 0-2 with params_source=noisy:0.2 and with learned:<the estimator>
 #   robustness  every committed run with an actor.pt, and the two-stage runs, under each source of mu
@@ -24,7 +25,7 @@ for env in $ENVS; do
     case $stage in
       estimator)
         [ -f "$estimator" ] || python -m hyperrl.estimation fit --env $env --window 20 --out $(dirname $estimator) \
-          --policy $RUNS/$env/td3/seed0 ;;
+          --policy $RUNS/$env/$([ $env = ks_param ] && echo sac || echo td3)/seed0 ;;
       accuracy)
         [ -f $OUT/$env/accuracy_$env.csv ] || python -m hyperrl.estimation accuracy --env $env \
           --windows 5 10 20 40 --out $OUT/$env --learned $estimator --episodes 256 ;;
