@@ -9,7 +9,9 @@ score is the interquartile mean over its seeds with rliable's 95% stratified-boo
 2. how much of each mu-reading agent's lead over td3_nomu (which never reads mu) survives each source:
    ``(IQM_source - IQM_td3_nomu) / (IQM_true - IQM_td3_nomu)`` (1: all of it, 0: none, < 0: worse than td3_nomu);
 3. UP-OSI's question: outside the range, does a policy do better with estimated mu than with the true one?
-   The paired difference ``score_estimated - score_true`` per seed (mean over seeds, and seeds where > 0).
+   The paired difference ``score_estimated - score_true`` per seed (mean over seeds, and seeds where > 0);
+4. graceful degradation: each seed's drop ``score_noisy - score_true``, and the probability that hyperl's drop
+   is smaller than another agent's (rliable's probability of improvement on the drops, 95% interval).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hyperrl.report.statistics import iqm_with_interval
+from hyperrl.report.statistics import iqm_with_interval, probability_of_improvement
 
 REFERENCE = "td3_nomu"
 
@@ -98,7 +100,31 @@ def tables(env: str, scores: dict) -> str:
             diff = np.array([other[k] - true[k] for k in sorted(set(true) & set(other))])
             cells.append("" if not diff.size else f"{diff.mean():+.1f}, {int((diff > 0).sum())}/{diff.size}")
         out.append(f"| {agent} | " + " | ".join(cells) + " |")
+    out += ["", "### 4. Drop under noisy mu (noisy - true, mean over seeds) and P(hyperl drops less) [95% CI]", ""]
+    noisy = [s for s in sources if s.startswith("noisy:")]
+    out += ["| agent | where | " + " | ".join(noisy) + " |"]
+    out += ["| --- | --- | " + " | ".join("---:" for _ in noisy) + " |"]
+    for agent in agents:
+        if agent == REFERENCE:
+            continue
+        for inside in (True, False):
+            cells = []
+            for source in noisy:
+                drop = _drop(scores, agent, source, inside)
+                cell = "" if not drop.size else f"{drop.mean():+.1f}"
+                if agent != "hyperl" and drop.size > 1:
+                    p, low, high = probability_of_improvement(
+                        _drop(scores, "hyperl", source, inside), drop, key=f"{agent}-{source}-{inside}"
+                    )
+                    cell += f", P = {p:.2f} [{low:.2f}, {high:.2f}]"
+                cells.append(cell)
+            out.append(f"| {agent} | {'inside' if inside else 'outside'} | " + " | ".join(cells) + " |")
     return "\n".join(out) + "\n"
+
+
+def _drop(scores: dict, agent: str, source: str, inside: bool) -> np.ndarray:
+    true, other = scores.get((agent, "true", inside), {}), scores.get((agent, source, inside), {})
+    return np.array([other[k] - true[k] for k in sorted(set(true) & set(other))])
 
 
 def main(argv: list[str]) -> int:
