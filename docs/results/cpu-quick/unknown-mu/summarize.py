@@ -7,7 +7,8 @@ score is the interquartile mean over its seeds with rliable's 95% stratified-boo
 
 1. every agent under every source, inside and outside the training range;
 2. how much of each mu-reading agent's lead over td3_nomu (which never reads mu) survives each source:
-   ``(IQM_source - IQM_td3_nomu) / (IQM_true - IQM_td3_nomu)`` (1: all of it, 0: none, < 0: worse than td3_nomu);
+   ``(IQM_source - IQM_td3_nomu) / (IQM_true - IQM_td3_nomu)`` (1: all of it, 0: none, < 0: worse than td3_nomu;
+   "—" where the agent has no lead with the true mu);
 3. UP-OSI's question: outside the range, does a policy do better with estimated mu than with the true one?
    The paired difference ``score_estimated - score_true`` per seed (mean over seeds, and seeds where > 0);
 4. graceful degradation: each seed's drop ``score_noisy - score_true``, and the probability that hyperl's drop
@@ -83,7 +84,8 @@ def tables(env: str, scores: dict) -> str:
             cells = []
             for source in sources[1:]:
                 point, *_, n = iqm(scores, (agent, source, inside))
-                cells.append("" if n == 0 or lead == 0 else f"{(point - reference) / lead:.2f}")
+                # no lead (the agent is behind td3_nomu with the true mu): no share to speak of
+                cells.append("" if n == 0 else "—" if lead <= 0 else f"{(point - reference) / lead:.2f}")
             where = "inside" if inside else "outside"
             out.append(f"| {agent} | {where} | {lead:.1f} | " + " | ".join(cells) + " |")
     out += ["", "### 3. Outside the range: estimated mu against the true mu (paired by seed)", ""]
