@@ -8,6 +8,7 @@ message of a command names the file the user knows.
 
 from __future__ import annotations
 
+import csv
 import os
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -16,7 +17,7 @@ from typing import Any
 
 import torch
 
-__all__ = ["replacing", "write_atomically", "save_atomically", "fsync_folder"]
+__all__ = ["replacing", "write_atomically", "save_atomically", "fsync_folder", "write_csv", "save_figure"]
 
 
 @contextmanager
@@ -75,6 +76,33 @@ def write_atomically(path: Path, data: bytes, durable: bool = True) -> None:
             os.fsync(fh.fileno())
     if durable:
         fsync_folder(path.parent)
+
+
+def write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> None:
+    """``header`` and ``rows`` as a CSV file at ``path``, through :func:`replacing`.
+
+    Example:
+        >>> import tempfile
+        >>> path = Path(tempfile.mkdtemp()) / "table.csv"
+        >>> write_csv(path, ["a", "b"], [[1, 2]])
+        >>> path.read_text().splitlines()
+        ['a,b', '1,2']
+    """
+    with replacing(path) as tmp, open(tmp, "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(header)
+        writer.writerows(rows)
+
+
+def save_figure(fig: Any, path: Path, dpi: int = 110) -> None:
+    """``fig.savefig`` to ``path`` through :func:`replacing` (the format from the suffix), then close ``fig``."""
+    import matplotlib.pyplot as plt  # only the callers that draw pay for it
+
+    try:
+        with replacing(path, keep_suffix=True) as tmp:
+            fig.savefig(tmp, dpi=dpi)
+    finally:
+        plt.close(fig)
 
 
 class _WriteRecorder:

@@ -16,7 +16,6 @@ of ``SIGMA`` range widths drawn once per episode, or an online estimate (system 
 
 from __future__ import annotations
 
-import csv
 import json
 import logging
 import sys
@@ -35,7 +34,7 @@ import torch  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
 from tqdm.auto import tqdm  # noqa: E402
 
-from hyperrl.atomic import replacing  # noqa: E402
+from hyperrl.atomic import replacing, save_figure, write_csv  # noqa: E402
 from hyperrl.cli import OneLineArgumentParser, UsageError, check_output_folder, fail, os_error  # noqa: E402
 from hyperrl.dynamics._checks import check_seed  # noqa: E402
 from hyperrl.envs import resolve_system  # noqa: E402
@@ -111,23 +110,6 @@ def _in_box(values: tuple[np.ndarray, np.ndarray], box) -> np.ndarray:
     tol = 1e-9
     v1, v2 = values
     return (v1 >= lo_1 - tol) & (v1 <= hi_1 + tol) & (v2 >= lo_2 - tol) & (v2 <= hi_2 + tol)
-
-
-def _write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> None:
-    with replacing(path) as tmp, open(tmp, "w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(header)
-        writer.writerows(rows)
-
-
-def _save(fig, path: Path) -> None:
-    import matplotlib.pyplot as plt
-
-    try:
-        with replacing(path, keep_suffix=True) as tmp:
-            fig.savefig(tmp, dpi=110)
-    finally:
-        plt.close(fig)
 
 
 def _parse(argv: list[str] | None):
@@ -226,11 +208,11 @@ def _figures(
     for run in runs:
         title = f"{env_name} {run.label}"
         fig = map_grid_figure({title: run.grid["return_mean"].numpy()}, axis_1, axis_2, {title: box})
-        _save(fig, out / "maps" / f"{env_name}_{run.agent}_seed{run.seed}.png")
+        save_figure(fig, out / "maps" / f"{env_name}_{run.agent}_seed{run.seed}.png")
     means = _maps_by_agent(runs)
     seeds = Counter(run.agent for run in runs)
     titled = {f"{agent} ({seeds[agent]} seed{'s' if seeds[agent] > 1 else ''})": m for agent, m in means.items()}
-    _save(
+    save_figure(
         map_grid_figure(
             titled, axis_1, axis_2, dict.fromkeys(titled, box), suptitle=f"{env_name}: mean over seeds of the return"
         ),
@@ -238,7 +220,7 @@ def _figures(
     )
     diffs = difference_maps(means)
     if diffs:
-        _save(
+        save_figure(
             map_grid_figure(
                 diffs, axis_1, axis_2, dict.fromkeys(diffs, box), label="return difference", diverging=True,
                 suptitle=f"{env_name}: differences of the mean maps (blue: the first agent better)",
@@ -254,7 +236,7 @@ def _figures(
     if draw is None:
         return
     for stem, fig in import_object(draw)(env_cfg, first_seed, max_steps=max_steps, transform=transform).items():
-        _save(fig, out / f"{stem}_{env_name}.png")
+        save_figure(fig, out / f"{stem}_{env_name}.png")
 
 
 def difference_maps(means: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -333,7 +315,7 @@ def main(argv: list[str] | None = None) -> int:
             max_steps=args.max_steps,
             transform=make_transform,
         )
-        _write_csv(args.out / "generalization.csv", header, rows)
+        write_csv(args.out / "generalization.csv", header, rows)
         with replacing(args.out / "evaluation.json") as tmp:
             tmp.write_text(json.dumps(settings, indent=2))
     except OSError as err:

@@ -321,6 +321,8 @@ def with_params_source(run: Run, env: ParametricEnv, eval_env: ParametricEnv) ->
     source = str(run.config.get("params_source", "true"))
     if source == "true":
         return env, eval_env
+    # Parsed again rather than kept from prepare_run: loading a learned estimator builds its MLP, whose init
+    # draws from torch's RNG at this point of the seeded run, and the committed two-stage runs re-run with it.
     spec = parse_params_source(source)
     env_cfg = run.config["env"]
     wrapped = (

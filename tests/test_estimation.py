@@ -20,6 +20,7 @@ from hyperrl.estimation import (
     SystemIdentification,
     fit_estimator,
 )
+from hyperrl.estimation.base import window_tensordict
 from hyperrl.estimation.learned import simulate_windows
 from hyperrl.evaluation import evaluate_grid, rollout_from
 
@@ -33,9 +34,9 @@ def _start(n: int = 6, seed: int = 0):
 
 
 def _window_td(data, window: int) -> TensorDict:
-    params = data["params"][:, None].expand(-1, window, -1)
-    fields = {"observation": data["observation"], "action": data["action"], "params": params}
-    return TensorDict(fields, batch_size=data["observation"].shape[:2])
+    td = window_tensordict(data["observation"], data["action"], data["params"])
+    assert td.batch_size[1] == window
+    return td
 
 
 def _fixed_actions(td):

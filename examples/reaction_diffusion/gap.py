@@ -20,7 +20,6 @@ Bad input is one line ``error: ...`` and exit code 2, before any work.
 
 from __future__ import annotations
 
-import csv
 import json
 import logging
 import sys
@@ -39,6 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # run as a script: imp
 from lqr import lqr_policy, optimal_cost  # noqa: E402
 from reaction_diffusion import ReactionDiffusionEnv  # noqa: E402
 
+from hyperrl.atomic import save_figure, write_csv  # noqa: E402
 from hyperrl.cli import OneLineArgumentParser, UsageError, fail  # noqa: E402
 from hyperrl.envs import make_env, resolve_system  # noqa: E402
 from hyperrl.evaluate import find_runs  # noqa: E402
@@ -157,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
                  str(run["path"])]
             )  # fmt: skip
     args.out.mkdir(parents=True, exist_ok=True)
-    _write_csv(args.out / "gap.csv", COLUMNS, rows)
+    write_csv(args.out / "gap.csv", COLUMNS, rows)
     summary = []
     for agent in gaps:
         gap, ratio = np.mean(gaps[agent], axis=0), np.mean(ratios[agent], axis=0)
@@ -169,8 +169,8 @@ def main(argv: list[str] | None = None) -> int:
             maps, (axes[0].name, values[0].numpy()), (axes[1].name, values[1].numpy()), dict.fromkeys(maps, box),
             label="gap  /  log10 cost ratio", suptitle=f"{agent} ({len(gaps[agent])} seeds) vs the exact LQR optimum",
         )  # fmt: skip
-        _save(fig, args.out / f"gap_{agent}.png")
-    _write_csv(args.out / "gap_summary.csv", ["agent", "seeds", "cells", "gap_mean", "cost_ratio_mean"], summary)
+        save_figure(fig, args.out / f"gap_{agent}.png")
+    write_csv(args.out / "gap_summary.csv", ["agent", "seeds", "cells", "gap_mean", "cost_ratio_mean"], summary)
     settings = {
         "cells": args.cells,
         "episodes_per_cell": episodes,
@@ -182,24 +182,6 @@ def main(argv: list[str] | None = None) -> int:
     (args.out / "gap.json").write_text(json.dumps(settings, indent=2))
     log.info("wrote %s", args.out / "gap.csv")
     return 0
-
-
-def _write_csv(path: Path, header: list[str], rows: list[list]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(header)
-        writer.writerows(rows)
-    tmp.replace(path)
-
-
-def _save(fig, path: Path) -> None:
-    import matplotlib.pyplot as plt
-
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(path)
 
 
 if __name__ == "__main__":

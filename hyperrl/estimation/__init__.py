@@ -7,12 +7,13 @@ what it sees instead is a TorchRL transform appended to the env (:mod:`hyperrl.e
 one interface, ``estimate(td) -> [B, params_dim]``: ``SystemIdentification`` fits mu by gradient through the
 differentiable dynamics, ``LearnedEstimator`` is UP-OSI's regression network. ``python -m hyperrl.estimation
 fit|robustness|accuracy`` trains an estimator, measures returns under each source and the estimators'
-accuracy. Built on dynamics, envs and nets; ``hyperrl.evaluate`` imports it, nothing below does.
+accuracy. Built on dynamics, envs and nets (and on ``hyperrl.atomic`` and ``hyperrl.policy.load_plain`` for
+``estimator.pt``); ``hyperrl.evaluate`` imports it, nothing below does.
 """
 
 from __future__ import annotations
 
-from hyperrl.estimation.base import Estimator
+from hyperrl.estimation.base import Estimator, window_tensordict
 from hyperrl.estimation.common import DEFAULT_MARGIN, nominal_params, physical_index, training_ranges, widened_config
 from hyperrl.estimation.learned import ESTIMATOR_FILE, ESTIMATOR_FORMAT, LearnedEstimator, fit_estimator
 from hyperrl.estimation.sources import EstimatedParams, NoisyParams, NominalParams, ParamsSource
@@ -21,6 +22,7 @@ from hyperrl.estimation.sysid import SystemIdentification
 
 __all__ = [
     "Estimator",
+    "window_tensordict",
     "SystemIdentification",
     "LearnedEstimator",
     "fit_estimator",

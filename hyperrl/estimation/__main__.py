@@ -10,10 +10,8 @@ before any work.
 
 from __future__ import annotations
 
-import csv
 import json
 import logging
-import os
 import sys
 import time
 from collections import defaultdict
@@ -32,9 +30,11 @@ from omegaconf import OmegaConf  # noqa: E402
 from torchrl.envs import TransformedEnv  # noqa: E402
 from tqdm.auto import tqdm  # noqa: E402
 
+from hyperrl.atomic import save_figure, write_csv  # noqa: E402
 from hyperrl.cli import OneLineArgumentParser, UsageError, fail  # noqa: E402
 from hyperrl.dynamics._checks import check_seed  # noqa: E402
 from hyperrl.envs import make_env  # noqa: E402
+from hyperrl.estimation.base import window_tensordict  # noqa: E402
 from hyperrl.estimation.common import DEFAULT_MARGIN, physical_index, training_ranges, widened_config  # noqa: E402
 from hyperrl.estimation.learned import ESTIMATOR_FILE, LearnedEstimator, fit_estimator, simulate_windows  # noqa: E402
 from hyperrl.estimation.sources import EstimatedParams  # noqa: E402
@@ -67,22 +67,6 @@ def load_env_config(name: str) -> dict[str, Any]:
     except ValueError as err:
         raise UsageError(f"{path}: {err}") from None
     return cfg
-
-
-def _write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(header)
-        writer.writerows(rows)
-    os.replace(tmp, path)
-
-
-def _save(fig, path: Path) -> None:
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
 
 
 def _positive(value: int | None, name: str, least: int = 1) -> None:
@@ -125,14 +109,8 @@ def _fit(args) -> int:
 def _accuracy_rows(env_cfg, name: str, estimator, data, inside, seconds_per_estimate):
     env = make_env(env_cfg, batch_size=1, seed=0)
     index, ranges = physical_index(env), training_ranges(env)
-    from tensordict import TensorDict
-
     window = data["observation"].shape[1]
-    td = TensorDict(
-        {"observation": data["observation"], "action": data["action"],
-         "params": data["params"][:, None].expand(-1, window, -1)},
-        batch_size=data["observation"].shape[:2],
-    )  # fmt: skip
+    td = window_tensordict(data["observation"], data["action"], data["params"])
     start = time.perf_counter()
     estimate = estimator.estimate(td)[:, index].double() if estimator is not None else None
     seconds = (time.perf_counter() - start) / len(td)
@@ -191,7 +169,7 @@ def _accuracy(args) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     header = ["env", "estimator", "window", "param", "in_training_range", "mae", "rmse", "mae_over_width",
               "windows", "seconds_per_estimate"]  # fmt: skip
-    _write_csv(args.out / f"accuracy_{env_cfg['name']}.csv", header, rows)
+    write_csv(args.out / f"accuracy_{env_cfg['name']}.csv", header, rows)
     for row in rows:
         log.info("%s", ",".join(str(v) for v in row))
     return 0
@@ -257,34 +235,18 @@ def _robustness(args) -> int:
     truth = start["params"][:, index].double()
     inside = ((truth >= ranges[:, 0]) & (truth <= ranges[:, 1])).all(-1)
     rows, errors = [], {}
-    # Every episode's return, one line per (run, source): the command resumes from it, and a later call with
-    # more runs measures only those. A line counts only under the same episodes and estimator settings.
     returns_file = out / RETURNS_FILE
     settings = {k: getattr(args, k) for k in ("episodes", "seed", "margin", "window", "every", "max_steps")}
-    done = {}
-    if returns_file.exists():
-        text = returns_file.read_text()
-        if not text.endswith("\n"):  # the line being written when the command was killed: measured again
-            text = text[: text.rfind("\n") + 1]
-            returns_file.write_text(text)
-        for line in text.splitlines():
-            item = json.loads(line)
-            if item.get("settings") == settings:
-                done[(item["run"], item["source"])] = item
+    done = _read_returns(returns_file, settings)
     for run in tqdm(runs, desc="runs", unit="run"):
         config = configs[run]
-        policy = load_policy(run)
+        policy = None
         for spec in specs:
             key = (str(run), spec.label)
             if key not in done:
-                returns, history, alive = _rollout_under(env_cfg, policy, spec, start, args)
-                done[key] = {"run": str(run), "source": spec.label, "settings": settings, "returns": returns.tolist()}
-                if history is not None:  # per step: |estimate - true| / width, over the parameters and the
-                    # episodes not yet ended (after its end, a row runs an episode of another mu)
-                    error = ((history.double() - truth).abs() / (ranges[:, 1] - ranges[:, 0])).mean(-1)
-                    alive = alive[: len(error)]
-                    curve = (error * alive).sum(-1) / alive.sum(-1).clamp(min=1)
-                    done[key]["estimation_error"] = curve[alive.any(-1)].tolist()
+                policy = policy if policy is not None else load_policy(run)
+                done[key] = {"run": str(run), "source": spec.label, "settings": settings,
+                             **_measure(env_cfg, policy, spec, start, truth, ranges, args)}  # fmt: skip
                 with open(returns_file, "a") as fh:
                     fh.write(json.dumps(done[key]) + "\n")
             if "estimation_error" in done[key] and spec.label not in errors:
@@ -298,26 +260,51 @@ def _robustness(args) -> int:
                          spec.sigma if spec.kind == "noisy" else (0.0 if spec.kind == "true" else ""),
                          f"{float(r.mean()):.6g}", f"{float(r.std(unbiased=False)):.6g}", r.numel(), flag]
                     )  # fmt: skip
-    _write_csv(out / "robustness.csv", ROBUSTNESS_COLUMNS, rows)
+    write_csv(out / "robustness.csv", ROBUSTNESS_COLUMNS, rows)
     _figures(rows, errors, out, env_cfg["name"])
     log.info("wrote %s (%d runs x %d sources x %d episodes)", out / "robustness.csv", len(runs), len(specs),
              args.episodes)  # fmt: skip
     return 0
 
 
-def _rollout_under(env_cfg, policy, spec: ParamsSpec, start, args):
+def _read_returns(path: Path, settings: dict[str, Any]) -> dict[tuple[str, str], dict[str, Any]]:
+    """The (run, source) measurements of ``path`` taken under ``settings`` (the same episodes and estimators).
+
+    ``path`` holds every episode's return, one JSON line per (run, source): the command resumes from it, and a
+    later call with more runs measures only those. The line being written when a command was killed is
+    dropped (and measured again).
+    """
+    if not path.exists():
+        return {}
+    text = path.read_text()
+    if not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]
+        path.write_text(text)
+    items = (json.loads(line) for line in text.splitlines())
+    return {(item["run"], item["source"]): item for item in items if item.get("settings") == settings}
+
+
+def _measure(env_cfg, policy, spec: ParamsSpec, start, truth, ranges, args) -> dict[str, Any]:
+    """``policy``'s return on each episode of ``start`` under ``spec``, and for an estimator its error curve.
+
+    The curve is ``|estimate - true| / width`` per step, over the physical parameters and the episodes still in
+    their first episode (after its end, a row runs an episode of another mu).
+    """
     env = make_env(env_cfg, batch_size=args.episodes, seed=args.seed, max_steps=args.max_steps)
     transform = make_params_transform(spec, env_cfg, window=args.window, every=args.every, seed=args.seed,
                                       record=True)  # fmt: skip
     if transform is not None:
         env = TransformedEnv(env, transform)
     rollout = rollout_from(env, policy, start)
-    history = None
+    stats = rollout_returns(rollout)
+    measured: dict[str, Any] = {"returns": stats["return"].double().tolist()}
     if isinstance(transform, EstimatedParams) and transform.history:
         history = torch.stack(transform.history)  # (T, episodes, n_physical)
-    done = rollout["next", "done"].squeeze(-1).int()
-    alive = (torch.cumsum(done, dim=-1) - done) == 0  # (episodes, T): up to and including the first done
-    return rollout_returns(rollout)["return"].double(), history, alive.T.double()
+        error = ((history.double() - truth).abs() / (ranges[:, 1] - ranges[:, 0])).mean(-1)
+        alive = (torch.arange(len(error))[:, None] < stats["length"]).double()  # (T, episodes)
+        curve = (error * alive).sum(-1) / alive.sum(-1).clamp(min=1)
+        measured["estimation_error"] = curve[alive.any(-1)].tolist()
+    return measured
 
 
 def _figures(rows, errors, out: Path, env_name: str) -> None:
@@ -341,14 +328,14 @@ def _figures(rows, errors, out: Path, env_name: str) -> None:
     axes[0].set_ylabel("return (mean over episodes and seeds)")
     axes[-1].legend(fontsize=8)
     fig.suptitle(f"{env_name}: return under noisy mu")
-    _save(fig, out / f"robustness_{env_name}.png")
+    save_figure(fig, out / f"robustness_{env_name}.png")
     fig, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
     for label, error in errors.items():
         ax.plot(np.arange(1, len(error) + 1), error, label=label)
     ax.set(xlabel="time step", ylabel="|estimate - true| / range width (mean)", title=f"{env_name}: estimation error")
     if errors:
         ax.legend(fontsize=8)
-    _save(fig, out / f"estimation_error_{env_name}.png")
+    save_figure(fig, out / f"estimation_error_{env_name}.png")
 
 
 # ---------------------------------------------------------------------------- the parser

@@ -6,11 +6,11 @@ from collections.abc import Mapping
 from typing import Any
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 
 from hyperrl.estimation.common import physical_index, reference_env, training_ranges
 
-__all__ = ["Estimator"]
+__all__ = ["Estimator", "window_tensordict"]
 
 
 class Estimator:
@@ -49,3 +49,11 @@ class Estimator:
     def _estimate_physical(self, td: TensorDictBase) -> torch.Tensor:
         """``[B, n_physical]`` from the window ``td``."""
         raise NotImplementedError
+
+
+def window_tensordict(observation: torch.Tensor, action: torch.Tensor, params: torch.Tensor) -> TensorDictBase:
+    """The ``[B, T]`` TensorDict :meth:`Estimator.estimate` reads: ``observation`` and ``action`` ``[B, T, ...]``,
+    and each window's ``params`` ``[B, params_dim]`` repeated over its ``T`` steps."""
+    steps = observation.shape[1]
+    fields = {"observation": observation, "action": action, "params": params[:, None].expand(-1, steps, -1)}
+    return TensorDict(fields, batch_size=observation.shape[:2])

@@ -3,13 +3,13 @@
 Trained by regression on batched simulated rollouts with the physical parameters drawn uniformly over the
 training range widened by ``margin`` of its width on each side, acting with uniform random actions and,
 optionally, a given policy's actions (with exploration noise). The file ``estimator.pt`` holds tensors and
-plain values only, in the style of ``actor.pt``, and loads with ``torch.load(..., weights_only=True)``.
+plain values only, in the style of ``actor.pt``, and loads with ``torch.load(..., weights_only=True)``
+(:func:`hyperrl.policy.load_plain`).
 """
 
 from __future__ import annotations
 
 import logging
-import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -20,9 +20,11 @@ from torch import nn
 from torchrl.modules import MLP
 from tqdm.auto import tqdm
 
+from hyperrl.atomic import save_atomically
 from hyperrl.envs import make_env
 from hyperrl.estimation.base import Estimator
 from hyperrl.estimation.common import DEFAULT_MARGIN, physical_index, widened_config
+from hyperrl.policy import load_plain
 
 __all__ = ["LearnedEstimator", "fit_estimator", "simulate_windows", "ESTIMATOR_FILE", "ESTIMATOR_FORMAT"]
 
@@ -111,27 +113,22 @@ class LearnedEstimator(Estimator):
         }
 
     def save(self, path: str | Path) -> None:
-        """Write the record atomically (temporary file, fsync, rename)."""
-        path = Path(path)
-        tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "wb") as fh:
-            torch.save(self.record(), fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        """Write the record atomically (:func:`hyperrl.atomic.save_atomically`: temporary file, fsync, rename)."""
+        save_atomically(self.record(), Path(path))
 
     @classmethod
     def load(cls, path: str | Path) -> LearnedEstimator:
-        """Read an ``estimator.pt`` (or the folder holding one) with ``torch.load(..., weights_only=True)``."""
+        """Read an ``estimator.pt`` (or the folder holding one) with :func:`hyperrl.policy.load_plain`.
+
+        ``weights_only=True``: a file holding anything but tensors and plain values is refused, before any of
+        its objects is built, with a one-line ``ValueError``, as a damaged one is.
+        """
         path = Path(path)
         if path.is_dir():
             path = path / ESTIMATOR_FILE
         if not path.is_file():
             raise FileNotFoundError(f"no estimator file at {path}")
-        try:
-            record = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as err:  # a truncated or foreign file
-            raise ValueError(f"{path} is not a readable estimator file ({type(err).__name__})") from None
+        record = load_plain(path, "a hyperrl estimator file")
         if not isinstance(record, dict) or record.get("format") != ESTIMATOR_FORMAT:
             found = record.get("format") if isinstance(record, dict) else type(record).__name__
             raise ValueError(f"{path} has estimator format {found!r}; this version of hyperrl reads {ESTIMATOR_FORMAT}")

@@ -16,7 +16,7 @@ from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import Transform
 
-from hyperrl.estimation.base import Estimator
+from hyperrl.estimation.base import Estimator, window_tensordict
 from hyperrl.estimation.common import nominal_params, physical_index, training_ranges
 
 __all__ = ["ParamsSource", "NominalParams", "NoisyParams", "EstimatedParams"]
@@ -250,7 +250,7 @@ class EstimatedParams(ParamsSource):
             rows = due.nonzero().squeeze(-1)
             params = true[rows].clone()
             params[:, self.index] = math.nan
-            window = _window_td(self._observations[rows], self._actions[rows], params)
+            window = window_tensordict(self._observations[rows], self._actions[rows], params)
             estimate = self.estimator.estimate(window)[:, self.index].to(self.estimates.dtype)
             self.estimates[rows] = estimate
         if self.record:
@@ -258,13 +258,3 @@ class EstimatedParams(ParamsSource):
 
     def _seen(self, true: torch.Tensor) -> torch.Tensor:
         return self._with_physical(true, self.estimates)
-
-
-def _window_td(observations: torch.Tensor, actions: torch.Tensor, params: torch.Tensor) -> TensorDictBase:
-    from tensordict import TensorDict
-
-    steps = observations.shape[1]
-    return TensorDict(
-        {"observation": observations, "action": actions, "params": params[:, None].expand(-1, steps, -1)},
-        batch_size=observations.shape[:2],
-    )
