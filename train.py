@@ -78,10 +78,14 @@ def _task_config(cfg: DictConfig) -> DictConfig:
 
 def _job_dir(cfg: DictConfig, multirun: bool, job_num: int) -> Path:
     """The output folder Hydra will give this job (``hydra.run.dir``, or ``hydra.sweep.dir/subdir``)."""
+    from hydra.core.hydra_config import HydraConfig
+
+    if multirun:
+        with open_dict(cfg.hydra.job):
+            cfg.hydra.job.num = job_num  # as the launcher sets it, for a subdir such as ${hydra.job.num}
+    HydraConfig.instance().set_config(cfg)  # as Hydra does before a job: for ${hydra:runtime.choices.GROUP}
     if not multirun:
         return Path(str(cfg.hydra.run.dir))
-    with open_dict(cfg.hydra.job):
-        cfg.hydra.job.num = job_num  # as the launcher sets it, for a subdir such as ${hydra.job.num}
     return Path(str(cfg.hydra.sweep.dir)) / str(cfg.hydra.sweep.subdir)
 
 

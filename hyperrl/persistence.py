@@ -24,6 +24,7 @@ import torch
 from omegaconf import OmegaConf
 
 from hyperrl.atomic import replacing, save_atomically, write_atomically
+from hyperrl.machine import machine_record
 from hyperrl.policy import CHECKPOINT_FILE, CHECKPOINT_KEYS, CHECKPOINT_VERSION, read_checkpoint
 from hyperrl.protocol import ConfigError, Protocol
 
@@ -199,6 +200,7 @@ def write_summary(
         "evaluations": evaluations,
         "protocol": asdict(protocol),
         "code": _code_version(),
+        "machine": machine_record(),  # whether another machine's rerun owes bit-for-bit equality (hyperrl.machine)
     }
     write_atomically(run_dir / SUMMARY, json.dumps(summary, indent=2).encode(), durable=False)
     return summary

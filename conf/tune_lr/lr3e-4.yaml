@@ -1,0 +1,5 @@
+# @package _global_
+# The tuning study's learning rate 3e-4, for the actor and the critics together (conf/study/tuning.yaml).
+agent:
+  actor_lr: 3.0e-04
+  critic_lr: 3.0e-04
