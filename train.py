@@ -76,17 +76,20 @@ def _task_config(cfg: DictConfig) -> DictConfig:
     return task
 
 
-def _job_dir(cfg: DictConfig, multirun: bool, job_num: int) -> Path:
-    """The output folder Hydra will give this job (``hydra.run.dir``, or ``hydra.sweep.dir/subdir``)."""
+def _job_dir(cfg: DictConfig, sweep_dir: Path | None = None, job_num: int = 0) -> Path:
+    """The output folder Hydra will give this job: ``hydra.run.dir``, or ``sweep_dir`` / ``hydra.sweep.subdir``.
+
+    ``sweep_dir`` is the master config's, resolved once as Hydra does (a ``${now:...}`` in it is one time).
+    """
     from hydra.core.hydra_config import HydraConfig
 
-    if multirun:
+    if sweep_dir is not None:
         with open_dict(cfg.hydra.job):
             cfg.hydra.job.num = job_num  # as the launcher sets it, for a subdir such as ${hydra.job.num}
     HydraConfig.instance().set_config(cfg)  # as Hydra does before a job: for ${hydra:runtime.choices.GROUP}
-    if not multirun:
+    if sweep_dir is None:
         return Path(str(cfg.hydra.run.dir))
-    return Path(str(cfg.hydra.sweep.dir)) / str(cfg.hydra.sweep.subdir)
+    return sweep_dir / str(cfg.hydra.sweep.subdir)
 
 
 def _compose_runs(argv: list[str]) -> list[tuple[DictConfig, Path]] | None:
@@ -125,19 +128,32 @@ def _compose_runs(argv: list[str]) -> list[tuple[DictConfig, Path]] | None:
         if args.cfg is not None or args.info is not None:
             return None
         if not multirun:
-            return [(master, _job_dir(master, False, 0))]
+            return [(master, _job_dir(master))]
         if master.hydra.sweeper.get("_target_") != "hydra._internal.core_plugins.basic_sweeper.BasicSweeper":
             return []  # another sweeper chooses its jobs as it goes: only the composition above is checked
         params = [f"{key}={value}" for key, value in (master.hydra.sweeper.get("params") or {}).items()]
         parsed = OverridesParser.create(config_loader=app.config_loader).parse_overrides([*params, *args.overrides])
-        runs = []
+        runs, sweep_dir = [], Path(str(master.hydra.sweep.dir))
         for batch in BasicSweeper.split_arguments(parsed, master.hydra.sweeper.get("max_batch_size")):
             for job_overrides in batch:
                 job = app.config_loader.load_sweep_config(master, list(job_overrides))
-                runs.append((job, _job_dir(job, True, len(runs))))
+                runs.append((job, _job_dir(job, sweep_dir, len(runs))))
         return runs
     finally:
         GlobalHydra.instance().clear()
+
+
+def check_distinct_folders(runs: list[tuple[DictConfig, Path]]) -> None:
+    """Refuse a sweep two of whose jobs would write to one folder: the second would take the first one's run."""
+    jobs_by_folder: dict[Path, list[int]] = {}
+    for number, (_, run_dir) in enumerate(runs):
+        jobs_by_folder.setdefault(run_dir.resolve(), []).append(number)
+    for folder, numbers in jobs_by_folder.items():
+        if len(numbers) > 1:
+            jobs = ", ".join(f"#{n} ({describe(_task_config(runs[n][0]))})" for n in numbers)
+            raise ConfigError(
+                f"jobs {jobs} would all write to {folder}: give each job its own folder (hydra.sweep.subdir)"
+            )
 
 
 def preflight(argv: list[str]) -> None:
@@ -152,6 +168,7 @@ def preflight(argv: list[str]) -> None:
         raise
     except Exception as err:  # Hydra's and OmegaConf's composition errors, override syntax, missing files
         raise ConfigError(one_line(err)) from None
+    check_distinct_folders(runs or [])
     for cfg, run_dir in runs or ():
         task = _task_config(cfg)
         try:

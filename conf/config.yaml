@@ -11,7 +11,9 @@ device: auto          # auto | cpu | cuda | cuda:1 ...
 params_source: "true"  # what the policy sees of mu: true | nominal | noisy:SIGMA | learned:PATH (docs/estimation.md)
 precision: fp32       # fp32 | bf16 (autocast in the networks) | bf16-matmul: docs/precision.md
 torch_threads: 1      # intra-op threads on CPU; measured: 2 threads are 5-10x slower once another process shares 2 cores
-resume: false         # true: continue from checkpoint.pt in hydra.run.dir
+resume: auto          # auto: continue an interrupted run of this config in hydra.run.dir, leave a finished one;
+                      # true: continue it or fail; false: fail on any run there. Another config's run: always refused
+overwrite: false      # true: remove the run in hydra.run.dir first (of any config) and start over
 
 collector:
   # false: an iteration continues from the collector's own reset of the envs that ended at the last
@@ -28,8 +30,12 @@ logger:
 hydra:
   job:
     chdir: false
+    config:
+      override_dirname:  # a sweep's other keys name a folder level, so that no two of its jobs share a folder
+        exclude_keys: [env, agent, protocol, seed, resume, overwrite, torch_threads, device, logger.progress,
+                       logger.wandb.mode, logger.wandb.project]
   run:
     dir: runs/${env.name}/${agent.name}/${protocol.name}/seed${seed}_${now:%Y%m%d-%H%M%S}
   sweep:
     dir: multirun/${now:%Y%m%d-%H%M%S}
-    subdir: ${env.name}/${agent.name}/${protocol.name}/seed${seed}
+    subdir: ${env.name}/${agent.name}/${protocol.name}/${hydra.job.override_dirname}/seed${seed}

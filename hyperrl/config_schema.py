@@ -251,7 +251,8 @@ class TrainSchema:
     # what the policy sees as mu while training: true | nominal | noisy:SIGMA | sysid | learned:PATH
     # (hyperrl.estimation; checked by the trainer). true leaves the run exactly as before the option.
     params_source: str = "true"
-    resume: Any = False  # true | false | auto (checked by the trainer: OmegaConf has no bool-or-str type)
+    resume: Any = "auto"  # true | false | auto (checked by the trainer: OmegaConf has no bool-or-str type)
+    overwrite: bool = False  # true: remove the run folder's old run first (hyperrl.trainer.decide_resume)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     collector: CollectorConfig = field(default_factory=CollectorConfig)
 

@@ -5,7 +5,8 @@ one row per training episode), ``actor.pt`` (:mod:`hyperrl.policy`), ``checkpoin
 and :func:`load_checkpoint`: everything needed to continue exactly, counters in :class:`Progress`) and, once the
 run has finished, ``summary.json`` (:func:`write_summary`). Every file is replaced atomically
 (:func:`atomic_save`) or appended and fsynced, so a killed run resumes from its last checkpoint.
-:func:`same_run` and :func:`finished_summary` decide whether a folder's run is the one a config describes.
+:func:`config_differences` and :func:`same_run` decide whether a folder's run is the one a config describes;
+:func:`remove_run` removes a run as a whole (``overwrite=true``).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import csv
 import json
 import math
 import os
+import shutil
 import subprocess
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
@@ -25,7 +27,7 @@ from omegaconf import OmegaConf
 
 from hyperrl.atomic import replacing, save_atomically, write_atomically
 from hyperrl.machine import machine_record
-from hyperrl.policy import CHECKPOINT_FILE, CHECKPOINT_KEYS, CHECKPOINT_VERSION, read_checkpoint
+from hyperrl.policy import CHECKPOINT_FILE, CHECKPOINT_KEYS, CHECKPOINT_VERSION, POLICY_FILE, read_checkpoint
 from hyperrl.protocol import ConfigError, Protocol
 
 __all__ = [
@@ -38,9 +40,14 @@ __all__ = [
     "SUMMARY",
     "MetricsCSV",
     "Progress",
+    "RUN_FILES",
     "atomic_save",
+    "config_differences",
     "finished_summary",
     "load_checkpoint",
+    "recorded_config",
+    "remove_run",
+    "run_files",
     "same_run",
     "write_checkpoint",
     "write_config",
@@ -219,37 +226,81 @@ def _code_version() -> str | None:
 
 
 # ---------------------------------------------------------------------------- is it the same run?
-def same_run(previous: dict[str, Any], current: dict[str, Any]) -> bool:
-    """Whether ``current`` describes the run recorded as ``previous``: same seed, precision, env, agent, protocol.
+RUN_FILES = (SUMMARY, POLICY_FILE, CHECKPOINT, METRICS, CONFIG)  # what a run writes; removal goes in this order
+_COMPARED_TOP = (("seed", None), ("precision", "fp32"), ("params_source", "true"))
+_COMPARED_SECTIONS = ("env", "agent", "protocol")
 
-    A key that only one side has is a key added to (or dropped from) the configs since the run was made;
-    it takes its default there, so only the keys both sides hold are compared.
+
+def config_differences(previous: dict[str, Any], current: dict[str, Any]) -> list[str]:
+    """The keys that make ``current`` another run than ``previous``, each as ``key: OLD in the run, NEW now``.
+
+    Seed, precision, what the policy sees of mu, and the env, agent and protocol sections. A key that only
+    one side has is a key added to (or dropped from) the configs since the run was made; it takes its default
+    there, so only the keys both sides hold are compared (and the sections' ``name``).
+
+    Example:
+        >>> run = {"seed": 0, "env": {"name": "gyre"}, "agent": {"name": "td3", "actor_lr": 1e-4}}
+        >>> config_differences(run, run | {"agent": {"name": "td3", "actor_lr": 0.5}})
+        ['agent.actor_lr: 0.0001 in the run, 0.5 now']
+    """
+    differences = []
+    for key, default in _COMPARED_TOP:
+        old, new = previous.get(key, default), current.get(key, default)
+        same = str(old) == str(new) if key == "params_source" else old == new  # a source is text or its parse
+        if not same:
+            differences.append(f"{key}: {old} in the run, {new} now")
+    for section in _COMPARED_SECTIONS:
+        old, new = previous.get(section) or {}, current.get(section) or {}
+        keys = sorted(old.keys() & new.keys() | {"name"}, key=lambda k: (k != "name", k))
+        differences += [
+            f"{section}.{k}: {old.get(k)} in the run, {new.get(k)} now" for k in keys if old.get(k) != new.get(k)
+        ]
+    return differences
+
+
+def same_run(previous: dict[str, Any], current: dict[str, Any]) -> bool:
+    """Whether ``current`` describes the run recorded as ``previous`` (no :func:`config_differences`).
 
     Example:
         >>> run = {"seed": 0, "env": {"name": "gyre"}, "agent": {"name": "td3", "hidden": [8]}, "protocol": {}}
         >>> same_run(run, run | {"logger": {"progress": False}}), same_run(run, run | {"seed": 1})
         (True, False)
     """
-    if previous.get("seed") != current.get("seed"):
-        return False
-    if previous.get("precision", "fp32") != current.get("precision", "fp32"):
-        return False
-    if str(previous.get("params_source", "true")) != str(current.get("params_source", "true")):
-        return False
-    for section in ("env", "agent", "protocol"):
-        old, new = previous.get(section) or {}, current.get(section) or {}
-        if any(old[k] != new[k] for k in old.keys() & new.keys()) or old.get("name") != new.get("name"):
-            return False
-    return True
+    return not config_differences(previous, current)
 
 
-def finished_summary(run_dir: Path, config: dict[str, Any]) -> dict[str, Any] | None:
-    """The summary of a finished run in ``run_dir`` (``None`` if there is none), refusing a foreign one."""
-    summary_path, config_path = run_dir / SUMMARY, run_dir / CONFIG
+def recorded_config(run_dir: Path) -> dict[str, Any] | None:
+    """The resolved config of the run in ``run_dir`` (its ``config.yaml``), ``None`` where there is none."""
+    path = run_dir / CONFIG
+    if not path.exists():
+        return None
+    try:
+        return OmegaConf.to_container(OmegaConf.load(path), resolve=True)  # type: ignore[return-value]
+    except Exception as err:  # a torn or hand-edited file: yaml's and OmegaConf's errors have no common base
+        raise ConfigError(f"{path} cannot be read ({type(err).__name__}); overwrite=true removes the run") from None
+
+
+def run_files(run_dir: Path) -> list[Path]:
+    """The files of a run that ``run_dir`` holds (:data:`RUN_FILES`), in removal order."""
+    return [run_dir / name for name in RUN_FILES if (run_dir / name).exists()]
+
+
+def remove_run(run_dir: Path) -> None:
+    """Remove the run in ``run_dir`` as a whole (``overwrite=true``): its files and its W&B folder.
+
+    ``summary.json`` goes first, ``config.yaml`` last: a kill in between leaves an unfinished run of the old
+    configuration, which the same command with ``overwrite=true`` removes again. Other files are left alone.
+    """
+    for path in run_files(run_dir):
+        path.unlink()
+    wandb_dir = run_dir / "wandb"
+    if wandb_dir.is_dir():
+        shutil.rmtree(wandb_dir)
+
+
+def finished_summary(run_dir: Path) -> dict[str, Any] | None:
+    """The summary of a finished run in ``run_dir`` (``None`` if there is none), marked ``skipped``."""
+    summary_path = run_dir / SUMMARY
     if not summary_path.exists():
         return None
-    if config_path.exists():
-        previous = OmegaConf.to_container(OmegaConf.load(config_path), resolve=True)
-        if not same_run(previous, config):
-            raise ConfigError(f"{run_dir} holds a finished run of another configuration")
     return json.loads(summary_path.read_text()) | {"skipped": True}

@@ -52,8 +52,12 @@ from hyperrl.persistence import (
     MetricsCSV,
     Progress,
     atomic_save,
+    config_differences,
     finished_summary,
     load_checkpoint,
+    recorded_config,
+    remove_run,
+    run_files,
     same_run,
     write_checkpoint,
     write_config,
@@ -107,6 +111,7 @@ class Run:
     seed: int
     resume: bool
     finished: dict[str, Any] | None = None  # resume=auto on a finished run: its summary, and nothing to do
+    overwrite: bool = False  # overwrite=true: the folder's old run is removed before this one starts
 
     @property
     def eval_seed(self) -> int:
@@ -171,6 +176,8 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path, check_only: 
     if check_only:
         return {"checked": True, "resume": checkpoint is not None}
     with hold_run_folder(run.run_dir):
+        if run.overwrite:
+            remove_run(run.run_dir)
         return _train(run, env, eval_env, agent, checkpoint)
 
 
@@ -209,7 +216,7 @@ def _train(
 
 # ---------------------------------------------------------------------------- prepare the run
 def prepare_run(cfg: DictConfig | Mapping[str, Any], run_dir: Path) -> Run:
-    """Every check that needs no env, and whether to resume (``resume=auto``: a finished run is left as it is)."""
+    """Every check that needs no env, and whether to resume (:func:`decide_resume`)."""
     config = _resolved(cfg)
     try:
         device = resolve_device(config.get("device", "auto"))
@@ -242,16 +249,56 @@ def prepare_run(cfg: DictConfig | Mapping[str, Any], run_dir: Path) -> Run:
         check_unlocked(run_dir)
     except FolderInUse as err:
         raise ConfigError(str(err)) from None
-    resume = config.get("resume", False)
-    if resume not in (True, False, "auto"):
-        raise ConfigError(f"resume must be true, false or auto, got {resume!r}")
-    if resume == "auto":  # a study's runs: skip the finished ones, continue the interrupted ones
-        run.finished = finished_summary(run_dir, config)
-        resume = run.checkpoint_path.exists()
-    if resume and not run.checkpoint_path.exists():
-        raise ConfigError(f"resume=true but there is no {CHECKPOINT} in {run_dir}")
-    run.resume = resume
+    run.resume, run.finished = decide_resume(run, config)
     return run
+
+
+RESUME_VALUES = (True, False, "auto")
+
+
+def decide_resume(run: Run, config: dict[str, Any]) -> tuple[bool, dict[str, Any] | None]:
+    """Whether to resume, and the summary of a finished run to leave as it is: nothing is overwritten unasked.
+
+    A folder holding a run of another configuration is refused whatever ``resume`` says, naming the keys that
+    differ. The same configuration: ``resume=auto`` (the default) leaves a finished run as it is and continues
+    an interrupted one, ``resume=true`` needs a checkpoint, ``resume=false`` needs a folder without one.
+    ``overwrite=true`` has :func:`train` remove the folder's run as a whole, under the folder's lock.
+    """
+    resume, overwrite = config.get("resume", "auto"), config.get("overwrite", False)
+    if resume not in RESUME_VALUES:
+        raise ConfigError(f"resume must be true, false or auto, got {resume!r}")
+    if overwrite not in (True, False):
+        raise ConfigError(f"overwrite must be true or false, got {overwrite!r}")
+    run_dir = run.run_dir
+    if overwrite:
+        if resume is True:
+            raise ConfigError("overwrite=true starts the run over: it cannot resume (resume=true)")
+        run.overwrite = True  # train() removes the old run once it holds the folder's lock
+        return False, None
+    files = run_files(run_dir)
+    previous = recorded_config(run_dir)
+    if files and previous is None and run.checkpoint_path not in files:
+        names = ", ".join(path.name for path in files)
+        raise ConfigError(f"{run_dir} holds {names} of a run without its config.yaml; overwrite=true removes them")
+    if previous is not None and (differences := config_differences(previous, config)):
+        state = "finished" if (run_dir / SUMMARY).exists() else "unfinished"
+        raise ConfigError(
+            f"{run_dir} holds a {state} run of another configuration ({'; '.join(differences)}): "
+            "choose another folder, or overwrite=true to remove that run"
+        )
+    finished = finished_summary(run_dir)
+    has_checkpoint = run.checkpoint_path.exists()
+    if resume is False and (finished is not None or has_checkpoint):
+        state = "a finished" if finished is not None else "an interrupted"
+        raise ConfigError(
+            f"resume=false but {run_dir} holds {state} run of this configuration: resume=auto "
+            f"{'leaves it as it is' if finished is not None else 'continues it'}, overwrite=true starts it over"
+        )
+    if finished is not None:  # resume=true or auto on a finished run: nothing to do
+        return has_checkpoint, finished
+    if resume is True and not has_checkpoint:
+        raise ConfigError(f"resume=true but there is no {CHECKPOINT} in {run_dir}")
+    return has_checkpoint, None
 
 
 @contextmanager
@@ -340,8 +387,10 @@ def open_checkpoint(run: Run) -> dict[str, Any] | None:
     iteration, and so they re-run.
     """
     checkpoint = load_checkpoint(run.checkpoint_path, run.device) if run.resume else None
-    if checkpoint is not None and not same_run(checkpoint["config"], run.config):
-        raise ConfigError(f"resume=true: the config differs from the one of the run in {run.run_dir}")
+    if checkpoint is not None and (differences := config_differences(checkpoint["config"], run.config)):
+        raise ConfigError(
+            f"cannot resume: {run.checkpoint_path} holds a run of another configuration ({'; '.join(differences)})"
+        )
     mode_source = checkpoint["config"] if checkpoint is not None else run.config
     reset_at_each_iter = (mode_source.get("collector") or {}).get("reset_at_each_iter", True)
     if not isinstance(reset_at_each_iter, bool):

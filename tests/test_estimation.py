@@ -131,6 +131,7 @@ def test_evaluate_bad_params_source_is_one_line(tmp_path, source):
 @pytest.mark.parametrize(
     "args",
     [["fit", "--env", "nope", "--window", "5"], ["fit", "--env", "gyre_param", "--window", "0"],
+     pytest.param(["fit", "--env", "gyre_param", "--window", "100000"], marks=pytest.mark.slow),
      pytest.param(["accuracy", "--env", "gyre_param", "--windows", "5", "--learned", "/nope.pt"],
                   marks=pytest.mark.slow),
      pytest.param(["robustness", "docs/results/cpu-quick/runs/gyre_param/td3/seed0", "--sources", "noisy:-1"],
@@ -140,6 +141,102 @@ def test_estimation_cli_bad_input_is_one_line(tmp_path, args):
     done = _cli("hyperrl.estimation", *args, "--out", str(tmp_path / "out"))
     assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
     assert done.stderr.startswith("error: ") and not (tmp_path / "out").exists()
+
+
+RUN = "docs/results/cpu-quick/runs/gyre_param/td3/seed0"
+EPISODE = "longer than an episode of gyre_param"
+
+
+# In-process, each case a fraction of a second: main(argv) exits as the command does (one line, code 2).
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        # fit
+        (["fit", "--env", "gyre_param", "--window", "100000"],
+         f"--window: a window of 100000 steps is {EPISODE} (800 steps, the env's max_steps); give at most 800"),
+        (["fit", "--env", "ks_param", "--window", "20", "--max-steps", "10"],
+         "--window: a window of 20 steps is longer than an episode of ks_param (10 steps, --max-steps)"),
+        (["fit", "--env", "gyre_param", "--window", "0"], "--window must be >= 1, got 0"),
+        (["fit", "--env", "gyre_param", "--window", "-5"], "--window must be >= 1, got -5"),
+        (["fit", "--env", "gyre_param", "--window", "5", "--episodes", "1"], "--episodes must be >= 2, got 1"),
+        (["fit", "--env", "gyre_param", "--window", "5", "--epochs", "-1"], "--epochs must be >= 1, got -1"),
+        (["fit", "--env", "gyre_param", "--window", "5", "--hidden", "64", "0"], "--hidden must be >= 1, got 0"),
+        (["fit", "--env", "gyre_param", "--window", "5", "--margin", "-0.1"], "--margin must be a finite number >= 0"),
+        (["fit", "--env", "gyre_param", "--window", "5", "--margin", "nan"], "--margin must be a finite number >= 0"),
+        (["fit", "--env", "gyre_param", "--window", "5", "--policy", "{tmp}/nope"], "cannot load its policy"),
+        (["fit", "--env", "gyre_param", "--window", "5", "--policy", "docs/results/cpu-quick/runs/ks_param/td3/seed0"],
+         "is a policy of another system"),
+        (["fit", "--env", "nope", "--window", "5"], "unknown env 'nope'"),
+        (["fit", "--env", "{tmp}/broken.yaml", "--window", "5"], "cannot read it"),
+        (["fit", "--env", "gyre_param", "--window", "5", "--seed", "-1"], "--seed must be an integer"),
+        (["fit", "--env", "gyre_param", "--window", "5", "--threads", "0"], "--threads must be >= 1, got 0"),
+        (["fit", "--env", "gyre_param", "--window", "5", "--max-steps", "0"], "--max-steps must be >= 1, got 0"),
+        (["fit", "--env", "gyre_param", "--window", "5", "--out", "{tmp}/a_file"], "is a file, not a folder"),
+        (["fit", "--env", "gyre_param", "--window", "five"], "argument --window: invalid int value: 'five'"),
+        # accuracy
+        (["accuracy", "--env", "gyre_param", "--windows", "5", "100000"],
+         f"--windows: a window of 100000 steps is {EPISODE} (800 steps, the env's max_steps)"),
+        (["accuracy", "--env", "gyre_param", "--windows", "5", "1"], "--windows must be >= 2, got 1"),
+        (["accuracy", "--env", "gyre_param", "--windows", "5", "--episodes", "0"], "--episodes must be >= 2, got 0"),
+        (["accuracy", "--env", "gyre_param", "--windows", "5", "--iterations", "-1"], "--iterations must be >= 0"),
+        (["accuracy", "--env", "gyre_param", "--windows", "5", "--starts", "0"], "--starts must be >= 1, got 0"),
+        (["accuracy", "--env", "gyre_param", "--windows", "5", "--learned", "{tmp}/nope.pt"], "no estimator file"),
+        (["accuracy", "--env", "gyre_param", "--windows", "5", "--learned", "{ks_estimator}"],
+         "is for system 'ks', the env is of 'gyre'"),
+        (["accuracy", "--env", "gyre_param", "--windows", "3", "--learned", "{gyre_estimator}", "--max-steps", "4"],
+         f"--learned {{gyre_estimator}}: a window of 5 steps is {EPISODE} (4 steps, --max-steps)"),
+        (["accuracy", "--env", "gyre_param", "--windows", "5", "--out", "{tmp}/a_file/out"], "is a file, not a folder"),
+        (["accuracy", "--env", "gyre_param", "--windows"], "expected at least one argument"),
+        # robustness
+        (["robustness", RUN, "--sigmas", "0", "-0.1"], "--sigmas must be finite numbers >= 0, got 0 -0.1"),
+        (["robustness", RUN, "--sigmas", "inf"], "--sigmas must be finite numbers >= 0, got inf"),
+        (["robustness", RUN, "--episodes", "0"], "--episodes must be >= 1, got 0"),
+        (["robustness", RUN, "--window", "1"], "--window must be >= 2, got 1"),
+        (["robustness", RUN, "--every", "0"], "--every must be >= 1, got 0"),
+        (["robustness", RUN, "--margin", "-1"], "--margin must be a finite number >= 0, got -1"),
+        (["robustness", RUN, "--sources", "sysid", "--window", "900"],
+         f"--window (sysid): a window of 900 steps is {EPISODE} (800 steps, the env's max_steps)"),
+        (["robustness", RUN, "--sources", "sysid", "--max-steps", "10"],
+         f"--window (sysid): a window of 20 steps is {EPISODE} (10 steps, --max-steps)"),
+        (["robustness", RUN, "--sources", "learned:{gyre_estimator}", "--max-steps", "4"],
+         f"--sources learned:{{gyre_estimator}}: a window of 5 steps is {EPISODE} (4 steps, --max-steps)"),
+        (["robustness", RUN, "--sources", "learned:{ks_estimator}"], "is for system 'ks'"),
+        (["robustness", RUN, "--sources", "noisy:-1"], "noisy:SIGMA needs a finite sigma >= 0"),
+        (["robustness", RUN, "docs/results/cpu-quick/runs/ks_param/td3/seed0"], "the runs are of different envs"),
+        (["robustness", "{tmp}/damaged"], "cannot load its policy"),
+        (["robustness", "{tmp}/broken_config"], "cannot read it"),
+        (["robustness", "{tmp}/nope"], "does not exist"),
+        (["robustness", RUN, "--out", "{tmp}/a_file"], "is a file, not a folder"),
+    ],
+)  # fmt: skip
+def test_estimation_bad_input_is_one_line_before_any_work(tmp_path, monkeypatch, capsys, args, message):
+    import hyperrl.estimation.__main__ as cli
+    from hyperrl.estimation import LearnedEstimator
+
+    def no_work(*_args, **_kwargs):
+        raise AssertionError("the command started its work on bad input")
+
+    for name in ("fit_estimator", "simulate_windows", "rollout_from"):
+        monkeypatch.setattr(cli, name, no_work)
+    (tmp_path / "a_file").write_text("x")
+    (tmp_path / "broken.yaml").write_text("system: [unclosed\n")
+    for name, text in (("damaged", None), ("broken_config", "env: [unclosed\n")):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "config.yaml").write_text(text or (ROOT / RUN / "config.yaml").read_text())
+        (tmp_path / name / "actor.pt").write_bytes((ROOT / RUN / "actor.pt").read_bytes()[: None if text else 100])
+    places = {"tmp": str(tmp_path), "ks_estimator": str(tmp_path / "ks.pt"), "gyre_estimator": str(tmp_path / "g.pt")}
+    if "{ks_estimator}" in " ".join(args):
+        LearnedEstimator({"name": "ks_param", "system": "ks"}, 5, hidden=(4,)).save(places["ks_estimator"])
+    if "{gyre_estimator}" in " ".join(args):
+        LearnedEstimator(GYRE, 5, hidden=(4,)).save(places["gyre_estimator"])
+    argv = [a.format(**places) for a in args]
+    monkeypatch.chdir(ROOT)
+    with pytest.raises(SystemExit) as err:
+        cli.main(argv + ([] if "--out" in argv else ["--out", str(tmp_path / "out")]))
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert err.value.code == 2 and len(lines) == 1 and lines[0].startswith("error: "), lines
+    assert message.format(**places) in lines[0]
+    assert not (tmp_path / "out").exists()
 
 
 def test_robustness_writes_its_table_and_measures_only_what_it_lacks(tmp_path):

@@ -30,6 +30,12 @@ hydra:
   sweep:
     dir: docs/results/cpu-quick/tuning/runs
     subdir: ${env.name}/${agent.name}/${hydra:runtime.choices.tune_lr}_${hydra:runtime.choices.tune_width}/seed${seed}
+  sweeper:
+    params:  # the hypernetwork agents' grid; run.sh gives the MLP agents' on the command line
+      env: gyre_param,ks_param
+      agent: hyperl,hyperl_sac
+      tune_lr: lr1e-4,lr3e-4,lr1e-3,lr-own
+      seed: 100,101,102
   launcher:
     n_jobs: 1
     verbose: 10

@@ -5,13 +5,17 @@
     python -m hyperrl.estimation robustness RUN... --out DIR [--sigmas 0 0.05 0.1 0.2 0.5] [--sources ...]
 
 ``--env`` is a name of ``conf/env/`` or an env yaml. Bad input is one line ``error: ...`` and exit code 2,
-before any work.
+before any work: every argument of the subcommand is checked first (sizes and counts at least 1, or 2 for
+windows and episodes where an estimate needs them, margins and sigmas finite and >= 0, windows no longer than
+an episode, the env, the output folder, the runs, policies and estimator files readable and of the env's
+system), then the work starts.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import math
 import sys
 import time
 from collections import defaultdict
@@ -31,9 +35,10 @@ from torchrl.envs import TransformedEnv  # noqa: E402
 from tqdm.auto import tqdm  # noqa: E402
 
 from hyperrl.atomic import save_figure, write_csv  # noqa: E402
-from hyperrl.cli import OneLineArgumentParser, UsageError, fail  # noqa: E402
+from hyperrl.cli import OneLineArgumentParser, UsageError, check_output_folder, fail  # noqa: E402
 from hyperrl.dynamics._checks import check_seed  # noqa: E402
 from hyperrl.envs import make_env  # noqa: E402
+from hyperrl.envs.factory import resolve_system, system_label  # noqa: E402
 from hyperrl.estimation.base import window_tensordict  # noqa: E402
 from hyperrl.estimation.common import DEFAULT_MARGIN, physical_index, training_ranges, widened_config  # noqa: E402
 from hyperrl.estimation.learned import ESTIMATOR_FILE, LearnedEstimator, fit_estimator, simulate_windows  # noqa: E402
@@ -60,13 +65,23 @@ def load_env_config(name: str) -> dict[str, Any]:
     if not path.is_file():
         known = sorted(p.stem for p in CONF_ENV.glob("*.yaml"))
         raise UsageError(f"unknown env {name!r}: no {path}; known envs: {', '.join(known)}")
-    cfg = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
-    cfg.pop("defaults", None)
     try:
-        make_env(cfg, batch_size=1, seed=0)
-    except ValueError as err:
-        raise UsageError(f"{path}: {err}") from None
+        cfg = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+    except Exception as err:  # a yaml or interpolation error: OmegaConf raises many kinds
+        raise UsageError(f"{path}: cannot read it ({type(err).__name__}: {err})") from None
+    if not isinstance(cfg, dict):
+        raise UsageError(f"{path}: an env yaml is a mapping of keys, got {type(cfg).__name__}")
+    cfg.pop("defaults", None)
+    _check_env(cfg, str(path))
     return cfg
+
+
+def _check_env(cfg: dict[str, Any], where: str) -> None:
+    """The env builds and has physical parameters to estimate, or a :class:`UsageError` naming ``where``."""
+    try:
+        physical_index(make_env(cfg, batch_size=1, seed=0))
+    except ValueError as err:
+        raise UsageError(f"{where}: {err}") from None
 
 
 def _positive(value: int | None, name: str, least: int = 1) -> None:
@@ -74,12 +89,64 @@ def _positive(value: int | None, name: str, least: int = 1) -> None:
         raise UsageError(f"--{name} must be >= {least}, got {value}")
 
 
+def _finite(value: float, name: str) -> None:
+    """A margin or a sigma: a finite number >= 0 (an infinite margin widens the range to all reals)."""
+    if not (math.isfinite(value) and value >= 0):
+        raise UsageError(f"--{name} must be a finite number >= 0, got {value:g}")
+
+
+def _episode_steps(env_cfg: dict[str, Any], max_steps: int | None) -> tuple[int, str]:
+    """The steps of an episode of ``env_cfg`` under ``--max-steps``, and where that number comes from."""
+    if max_steps is not None:
+        return int(max_steps), "--max-steps"
+    return int(make_env(env_cfg, batch_size=1, seed=0).max_steps), "the env's max_steps"
+
+
+def _window_fits(window: int, env_cfg: dict[str, Any], max_steps: int | None, what: str) -> None:
+    # A window is read inside one episode: a longer one is never filled (no estimate, or no training data).
+    steps, source = _episode_steps(env_cfg, max_steps)
+    if window > steps:
+        raise UsageError(
+            f"{what}: a window of {window} steps is longer than an episode of "
+            f"{env_cfg.get('name', env_cfg.get('system'))} ({steps} steps, {source}); give at most {steps}"
+        )
+
+
+def _check_estimator(estimator: LearnedEstimator, path: object, env_cfg: dict[str, Any]) -> None:
+    """A learned estimator reads the env's system, its observation layout, and windows that fit an episode."""
+    system = env_cfg.get("system")
+    if estimator.env_cfg.get("system") != system:
+        raise UsageError(
+            f"the estimator {path} is for system {estimator.env_cfg.get('system')!r}, the env is of {system!r}"
+        )
+    env = make_env(env_cfg, batch_size=1, seed=0)
+    if estimator.step_dim != 2 * env.obs_dim + env.action_dim:
+        raise UsageError(
+            f"the estimator {path} reads observations of {estimator.env.obs_dim} values and actions of "
+            f"{estimator.env.action_dim}; the env has {env.obs_dim} and {env.action_dim}"
+        )
+
+
+def _check_common(args) -> None:
+    _positive(args.max_steps, "max-steps")
+    _positive(args.threads, "threads")
+    try:
+        check_seed(args.seed, "--seed")
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+
+
 # ---------------------------------------------------------------------------- fit
 def _fit(args) -> int:
-    env_cfg = load_env_config(args.env)
     _positive(args.window, "window")
     _positive(args.episodes, "episodes", 2)
     _positive(args.epochs, "epochs")
+    for width in args.hidden:
+        _positive(width, "hidden")
+    _finite(args.margin, "margin")
+    env_cfg = load_env_config(args.env)
+    _window_fits(args.window, env_cfg, args.max_steps, "--window")
+    check_output_folder(args.out)
     policy = None
     if args.policy is not None:
         try:
@@ -88,8 +155,6 @@ def _fit(args) -> int:
             raise UsageError(f"--policy {args.policy}: cannot load its policy ({err})") from None
         if policy.record["env"].get("system") != env_cfg["system"]:
             raise UsageError(f"--policy {args.policy} is a policy of another system")
-    if args.out.exists() and not args.out.is_dir():
-        raise UsageError(f"--out {args.out} exists and is not a folder")
     torch.set_num_threads(args.threads)
     start = time.perf_counter()
     estimator = fit_estimator(
@@ -138,16 +203,28 @@ def _with_max_steps(env_cfg: dict[str, Any], max_steps: int | None) -> dict[str,
 
 
 def _accuracy(args) -> int:
-    env_cfg = _with_max_steps(load_env_config(args.env), args.max_steps)
     for w in args.windows:
-        _positive(w, "windows", 2)
+        _positive(w, "windows", 2)  # sysid fits at least one transition
     _positive(args.episodes, "episodes", 2)
+    _positive(args.iterations, "iterations", 0)  # 0: sysid's estimate is its best start
+    _positive(args.starts, "starts")
+    env_cfg = _with_max_steps(load_env_config(args.env), args.max_steps)
+    system = resolve_system(env_cfg["system"])
+    if system.identification_problem is None:
+        raise UsageError(f"{system_label(system)} has no identification problem: accuracy measures sysid, which cannot "
+                         "estimate its mu")  # fmt: skip
+    for w in args.windows:
+        _window_fits(w, env_cfg, args.max_steps, "--windows")
+    check_output_folder(args.out)
     learned = []
     for path in args.learned or []:
         try:
-            learned.append(LearnedEstimator.load(path))
-        except (OSError, ValueError) as err:
-            raise UsageError(str(err)) from None
+            estimator = LearnedEstimator.load(path)
+        except (OSError, ValueError, KeyError, RuntimeError) as err:
+            raise UsageError(f"--learned {path}: {err}") from None
+        _check_estimator(estimator, path, env_cfg)
+        _window_fits(estimator.window, env_cfg, args.max_steps, f"--learned {path}")
+        learned.append(estimator)
     torch.set_num_threads(args.threads)
     rows = []
     windows = sorted(set(args.windows) | {e.window for e in learned})
@@ -197,9 +274,9 @@ def _find_runs(paths: Sequence[Path]) -> list[Path]:
 
 
 def _sources(args) -> list[ParamsSpec]:
+    if not all(math.isfinite(s) and s >= 0 for s in args.sigmas):
+        raise UsageError(f"--sigmas must be finite numbers >= 0, got {' '.join(f'{s:g}' for s in args.sigmas)}")
     texts = ["true", *(f"noisy:{s:g}" for s in args.sigmas if s != 0), *(args.sources or [])]
-    if any(s < 0 for s in args.sigmas):
-        raise UsageError(f"--sigmas must be >= 0, got {args.sigmas}")
     specs = []
     for text in dict.fromkeys(texts):
         try:
@@ -209,22 +286,56 @@ def _sources(args) -> list[ParamsSpec]:
     return specs
 
 
+def _read_config(run: Path) -> dict[str, Any]:
+    path = run / "config.yaml"
+    try:
+        config = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+    except FileNotFoundError:
+        raise UsageError(f"{run} holds {POLICY_FILE} but no config.yaml: robustness needs the run's env") from None
+    except Exception as err:  # a yaml or interpolation error: OmegaConf raises many kinds
+        raise UsageError(f"{path}: cannot read it ({type(err).__name__}: {err})") from None
+    if not (isinstance(config, dict) and isinstance(config.get("env"), dict) and "name" in config["env"]):
+        raise UsageError(f"{path} names no env (env.name): is it a training run's config.yaml?")
+    return config
+
+
 def _robustness(args) -> int:
     _positive(args.episodes, "episodes")
+    _positive(args.window, "window", 2)  # sysid fits at least one transition
+    _positive(args.every, "every")
+    _finite(args.margin, "margin")
     specs = _sources(args)
     runs = _find_runs(args.runs)
-    configs = {run: OmegaConf.to_container(OmegaConf.load(run / "config.yaml"), resolve=True) for run in runs}
+    configs = {run: _read_config(run) for run in runs}
     envs = {c["env"]["name"] for c in configs.values()}
     if len(envs) > 1:
         raise UsageError(f"the runs are of different envs ({', '.join(sorted(envs))}); give one env's runs")
     env_cfg = _with_max_steps(next(iter(configs.values()))["env"], args.max_steps)
+    _check_env(env_cfg, f"the runs' env {env_cfg['name']}")
     for spec in specs:
         try:
             spec.check_env(env_cfg)
         except ValueError as err:
             raise UsageError(str(err)) from None
-    torch.set_num_threads(args.threads)
+        if spec.kind == "sysid":
+            _window_fits(args.window, env_cfg, args.max_steps, "--window (sysid)")
+        if spec.estimator is not None:
+            _check_estimator(spec.estimator, spec.path, env_cfg)
+            _window_fits(spec.estimator.window, env_cfg, args.max_steps, f"--sources {spec.label}")
+    check_output_folder(args.out)
     out: Path = args.out
+    returns_file = out / RETURNS_FILE
+    settings = {k: getattr(args, k) for k in ("episodes", "seed", "margin", "window", "every", "max_steps")}
+    done = _read_returns(returns_file, settings)
+    # Every policy still to be measured is read now: a damaged actor.pt stops the command before any work.
+    policies = {}
+    for run in runs:
+        if any((str(run), spec.label) not in done for spec in specs):
+            try:
+                policies[run] = load_policy(run)
+            except (OSError, ValueError, RuntimeError, KeyError) as err:
+                raise UsageError(f"{run}: cannot load its policy ({err})") from None
+    torch.set_num_threads(args.threads)
     out.mkdir(parents=True, exist_ok=True)
     # The same episodes for every run and source: mu over the training range widened by the margin.
     wide = make_env(widened_config(env_cfg, args.margin), batch_size=args.episodes, seed=args.seed,
@@ -235,18 +346,13 @@ def _robustness(args) -> int:
     truth = start["params"][:, index].double()
     inside = ((truth >= ranges[:, 0]) & (truth <= ranges[:, 1])).all(-1)
     rows, errors = [], {}
-    returns_file = out / RETURNS_FILE
-    settings = {k: getattr(args, k) for k in ("episodes", "seed", "margin", "window", "every", "max_steps")}
-    done = _read_returns(returns_file, settings)
     for run in tqdm(runs, desc="runs", unit="run"):
         config = configs[run]
-        policy = None
         for spec in specs:
             key = (str(run), spec.label)
             if key not in done:
-                policy = policy if policy is not None else load_policy(run)
                 done[key] = {"run": str(run), "source": spec.label, "settings": settings,
-                             **_measure(env_cfg, policy, spec, start, truth, ranges, args)}  # fmt: skip
+                             **_measure(env_cfg, policies[run], spec, start, truth, ranges, args)}  # fmt: skip
                 with open(returns_file, "a") as fh:
                     fh.write(json.dumps(done[key]) + "\n")
             if "estimation_error" in done[key] and spec.label not in errors:
@@ -380,12 +486,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     torch.set_flush_denormal(True)
     args = _parser().parse_args(argv)
     try:
-        _positive(args.max_steps, "max-steps")
-        _positive(args.threads, "threads")
-        try:
-            check_seed(args.seed, "--seed")
-        except ValueError as err:
-            raise UsageError(str(err)) from None
+        _check_common(args)
         return {"fit": _fit, "accuracy": _accuracy, "robustness": _robustness}[args.command](args)
     except UsageError as err:
         fail(str(err))
