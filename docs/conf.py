@@ -49,6 +49,8 @@ source_suffix = {".md": "myst-nb", ".ipynb": "myst-nb"}
 # The notebooks' pages show their committed outputs (python notebooks/execute.py makes them); a docs build never
 # runs them, so it needs no kernel and takes no minutes of training or rollouts.
 nb_execution_mode = "off"
+# Markdown outputs (the results notebook's tables) parse as the pages do; the default, CommonMark, has no tables.
+nb_render_markdown_format = "myst"
 root_doc = "index"
 # The study folders (results/) hold run records, their README files and the report's markdown: evidence next to
 # the files it describes, read on GitHub; the pages include or link them, they are not pages themselves.
