@@ -50,17 +50,24 @@ def test_evaluate_run_reproduces_the_last_evaluation(trained, key):
 
 
 def test_policy_file_loads_in_a_fresh_process_like_the_trained_actor(trained, tmp_path):
+    """Bit for bit: the same machine, code and thread count (the fresh process takes this one's).
+
+    torch's default in a fresh process is one thread per core; with two threads MKL splits the hypernetwork's
+    GEMMs differently and the actions differ in the last bits (2.8e-9 measured on a 2-core AMD EPYC), so the
+    test passed or failed with the core count of the machine and whatever set the threads before.
+    """
     run_dir = trained["gyre_param/hyperl"]
     torch.manual_seed(3)
     td = TensorDict({"observation": torch.rand(5, 3), "params": torch.rand(5, 4)}, [5])
     torch.save(td.to_dict(), tmp_path / "inputs.pt")
     script = (
         "import sys, torch; from tensordict import TensorDict; import hyperrl; "
+        "torch.set_num_threads(int(sys.argv[4])); torch.set_flush_denormal(True); "
         "td = TensorDict(torch.load(sys.argv[2]), [5]); "
         "torch.save(hyperrl.load_policy(sys.argv[1])(td)['action'], sys.argv[3])"
     )
-    subprocess.run([sys.executable, "-c", script, str(run_dir), str(tmp_path / "inputs.pt"), str(tmp_path / "a.pt")],
-                   check=True, cwd=ROOT)  # fmt: skip
+    args = [str(run_dir), str(tmp_path / "inputs.pt"), str(tmp_path / "a.pt"), str(torch.get_num_threads())]
+    subprocess.run([sys.executable, "-c", script, *args], check=True, cwd=ROOT)
     fresh = torch.load(tmp_path / "a.pt")
     # The trained actor, rebuilt from the training checkpoint (the path old run folders take).
     (tmp_path / "old").mkdir()

@@ -13,6 +13,7 @@ import pytest
 import torch
 from smoke_config import ROOT, make_cfg
 
+from hyperrl.machine import machine_record
 from hyperrl.trainer import METRIC_COLUMNS, episode_sums, train
 
 AGENTS = ["hyperl", "td3", "td3_huber", "td3_2layers", "td3_nomu"]
@@ -42,6 +43,7 @@ def test_smoke_run_every_agent_on_every_env(tmp_path, agent, env):
     )
     for name in ("checkpoint.pt", "config.yaml", "summary.json"):
         assert (tmp_path / name).exists()
+    assert json.loads((tmp_path / "summary.json").read_text())["machine"] == machine_record()
     ckpt = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
     assert {"loss", "optimizers", "buffer", "rng", "progress", "config"} <= set(ckpt)
     assert any(k.startswith("target_") for k in ckpt["loss"])

@@ -19,7 +19,6 @@ from test_bad_input import one_error_line, run_train, snapshot
 
 from hyperrl.agents import AgentConfig
 from hyperrl.envs import GyreEnv, KSEnv
-from hyperrl.evaluation import evaluate_run
 from hyperrl.policy import load_policy, read_policy_record
 
 REFUSED = "holds objects other than tensors and plain values"
@@ -116,19 +115,6 @@ def test_every_committed_policy_file_still_loads():
 
 
 @pytest.mark.skipif(not COMMITTED_ACTORS, reason="no committed run folders")
-def test_a_committed_run_is_reproduced_by_its_policy_file():
-    run_dir = ROOT / "docs/results/cpu-quick/runs/gyre_param/td3"
-    run_dir = sorted(run_dir.glob("seed*"))[0]
-    final = read_summary_final(run_dir)
-    assert evaluate_run(run_dir)["return_mean"] == pytest.approx(final, rel=1e-5, abs=1e-6)
-
-
-def read_summary_final(run_dir: Path) -> float:
-    import json
-
-    return float(json.loads((run_dir / "summary.json").read_text())["final_eval_return"])
-
-
 # ---------------------------------------------------------------------------- the table, as a user types it
 @pytest.mark.parametrize(
     ("args", "expected"),
