@@ -67,7 +67,7 @@ def test_matmul_precision_is_restored_after_the_scope():
 
 def test_resume_with_another_precision_is_refused(tmp_path):
     trainer.train(make_cfg("agent=td3", "agent.hidden=[8,8]"), tmp_path)
-    with pytest.raises(trainer.ConfigError, match="config differs"):
+    with pytest.raises(trainer.ConfigError, match="another configuration .precision: fp32 in the run, bf16 now"):
         trainer.train(make_cfg("agent=td3", "agent.hidden=[8,8]", "precision=bf16", "resume=true"), tmp_path)
 
 

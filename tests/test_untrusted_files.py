@@ -40,13 +40,18 @@ def marker(tmp_path) -> Path:
 
 
 def crafted_run(folder: Path, marker: Path, file: str) -> Path:
-    """A run folder whose ``file`` (actor.pt or checkpoint.pt) carries the payload, beside a plausible config."""
+    """A run folder whose ``file`` (actor.pt or checkpoint.pt) carries the payload, beside a plausible config.
+
+    With a checkpoint it is an interrupted run (no summary.json) of ``protocol=smoke agent=td3 seed=0``.
+    """
     folder.mkdir(parents=True, exist_ok=True)
-    (folder / "config.yaml").write_text("env: {name: gyre_param, system: gyre}\nagent: {name: td3}\nseed: 0\n")
-    (folder / "summary.json").write_text("{}")
+    config = "env: {name: gyre_param, system: gyre}\nagent: {name: td3}\nprotocol: {name: smoke}\nseed: 0\n"
+    (folder / "config.yaml").write_text(config)
     record = {"format": 1, "agent": "td3", "payload": Payload(marker)}
     if file == "checkpoint.pt":
         record = dict.fromkeys(("config", "loss", "optimizers", "buffer", "rng", "progress"), Payload(marker))
+    else:
+        (folder / "summary.json").write_text("{}")
     torch.save(record, folder / file)
     return folder / file
 
@@ -114,7 +119,6 @@ def test_every_committed_policy_file_still_loads():
         assert policy.record["agent"] == OmegaConf.load(path.parent / "config.yaml").agent.name, path
 
 
-@pytest.mark.skipif(not COMMITTED_ACTORS, reason="no committed run folders")
 # ---------------------------------------------------------------------------- the issue's table, as a user types it
 @pytest.mark.parametrize(
     ("args", "expected"),
