@@ -340,7 +340,10 @@ def test_study_configs_keep_their_launcher_sweep_and_resume():
 
 
 def test_committed_runs_still_match_their_composed_config():
-    configs = sorted((ROOT / "docs" / "results").glob("*/runs/*/*/seed*/config.yaml"))
+    results = ROOT / "docs" / "results"
+    # The main studies' runs, and those of a study kept in a folder of its own (cpu-quick/bf16).
+    patterns = ("*/runs/*/*/seed*/config.yaml", "*/bf16/runs/*/*/seed*/config.yaml")
+    configs = sorted(path for pattern in patterns for path in results.glob(pattern))
     if not configs:
         pytest.skip("no committed run folders")
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):

@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import csv
+import difflib
 import json
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from hyperrl.report import (
+    FEW_SEEDS,
     comparison_table,
     format_markdown,
     iqm_with_interval,
@@ -115,6 +119,11 @@ def test_every_column_equals_a_hand_computation_with_the_warmup_excluded(tmp_pat
         assert row["train_mean"] == pytest.approx(train.mean()) and row["train_std"] == pytest.approx(train.std())
         assert row["eval_mean"] == pytest.approx(evals.mean()) and row["eval_std"] == pytest.approx(evals.std())
         assert row["final_iqm"] == pytest.approx(hand_iqm(finals[key]))
+        if len(seeds) < 3:  # the paper-protocol hyperl: two seeds give no interval, and the row says so
+            assert math.isnan(row["final_iqm_low"]) and math.isnan(row["final_iqm_high"])
+            assert row["note"] == FEW_SEEDS == "n < 3: no interval"
+            continue
+        assert row["note"] == ""
         # A percentile interval of the IQM lies within the scores and holds the point estimate.
         assert finals[key].min() <= row["final_iqm_low"] <= row["final_iqm"] <= row["final_iqm_high"]
         assert row["final_iqm_high"] <= finals[key].max()
@@ -263,3 +272,103 @@ def test_comparisons_equal_a_direct_count_and_reach_the_cli(tmp_path):
         "| ks_param | quick | does the hypernetwork help SAC? | hyperl_sac (5) | sac (5) |"
         in (out / "results.md").read_text()
     )
+
+
+# ---------------------------------------------------------------------------- the report, byte for byte
+EXPECTED = Path(__file__).parent / "data" / "report"
+REPORT_FILES = ("results.csv", "comparisons.csv", "results.md")
+
+
+def fixture_study(root):
+    """Small, fixed runs without random numbers (the same tree on every machine), two tasks.
+
+    gyre_param: hyperl 3 seeds, td3 4, hyperl_sac 5, sac 2 and hyperl_bf16 1 (rows and comparisons without an
+    interval), and an unfinished td3 seed. ks_param: hyperl 2 seeds (no P(hyperl > agent) anywhere), td3 3.
+    """
+    for env, agent, seeds, level in [
+        ("gyre_param", "hyperl", 3, -100.0),
+        ("gyre_param", "td3", 4, -180.0),
+        ("gyre_param", "hyperl_sac", 5, -90.0),
+        ("gyre_param", "sac", 2, -120.0),
+        ("gyre_param", "hyperl_bf16", 1, -80.0),  # the best scores of its table, and still not in bold
+        ("ks_param", "hyperl", 2, -500.0),
+        ("ks_param", "td3", 3, -4000.0),
+    ]:
+        for seed in range(seeds):
+            returns = [level + (7 * seed + 3 * episode) % 11 - 5.0 for episode in range(EPISODES)]
+            returns[:WARMUP] = [10 * level] * WARMUP
+            evals = [level + 0.25 * ((5 * seed + 3 * k + len(agent)) % 9) - 1.0 for k in range(len(EVAL_AT))]
+            write_run(root / env / agent / f"seed{seed}", env, agent, "quick", seed, returns, evals)
+    write_run(root / "gyre_param" / "td3" / "seed9", "gyre_param", "td3", "quick", 9, [-1.0] * EPISODES, [-1.0] * 3,
+              finished=False)  # fmt: skip
+
+
+def assert_same_bytes(produced: Path, expected: Path) -> None:
+    """Byte for byte (line ends included), with a readable diff when they differ."""
+    if produced.read_bytes() != expected.read_bytes():
+        old, new = expected.read_text().splitlines(), produced.read_text().splitlines()
+        diff = difflib.unified_diff(old, new, str(expected), "regenerated", lineterm="")
+        pytest.fail(f"{expected.name}: the regenerated report differs from {expected}:\n" + "\n".join(list(diff)[:40]))
+
+
+def write_fixture_report(runs, out) -> None:
+    assert main([str(runs), "--out", str(out), "--smooth", "2", "--reps", str(REPS)]) == 0
+
+
+def test_report_of_a_fixed_tree_is_byte_identical_to_the_committed_one(tmp_path, capsys):
+    # The committed report of docs/results/ is made the same way, from its committed runs. After a deliberate
+    # change of the report's output, write the expected files again with `python tests/test_report.py`.
+    fixture_study(tmp_path / "runs")
+    write_fixture_report(tmp_path / "runs", tmp_path / "a")
+    write_fixture_report(tmp_path / "runs", tmp_path / "b")
+    capsys.readouterr()
+    for name in [*REPORT_FILES, "curves_gyre_param_quick.png", "curves_ks_param_quick.png"]:
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+    for name in REPORT_FILES:
+        assert_same_bytes(tmp_path / "a" / name, EXPECTED / name)
+
+    # What the expected files say, read here so that they cannot be rewritten wrongly unnoticed.
+    with open(EXPECTED / "results.csv", newline="") as fh:
+        rows = {(r["env"], r["agent"]): r for r in csv.DictReader(fh)}
+    for key in [("gyre_param", "sac"), ("gyre_param", "hyperl_bf16"), ("ks_param", "hyperl")]:
+        row = rows[key]
+        assert int(row["seeds"]) < 3 and row["note"].startswith(FEW_SEEDS) and row["final_iqm"] != "", key
+        assert row["final_iqm_low"] == row["final_iqm_high"] == row["p_improvement"] == "", key
+    assert rows[("ks_param", "td3")]["note"] == "hyperl n < 3: no P(hyperl > agent)"
+    assert rows[("ks_param", "td3")]["final_iqm_low"] != "" and rows[("ks_param", "td3")]["p_improvement"] == ""
+    assert all(rows[(e, a)]["note"] == "" for e, a in [("gyre_param", "td3"), ("gyre_param", "hyperl_sac")])
+    assert rows[("gyre_param", "td3")]["p_improvement"] != "" and rows[("gyre_param", "td3")]["seeds"] == "4"
+    with open(EXPECTED / "comparisons.csv", newline="") as fh:
+        comparisons = {(r["env"], r["x"], r["y"]): r for r in csv.DictReader(fh)}
+    assert comparisons[("gyre_param", "hyperl_sac", "hyperl")]["note"] == ""
+    assert comparisons[("gyre_param", "hyperl_sac", "hyperl")]["p_improvement"] != ""
+    for key in [("gyre_param", "hyperl_sac", "sac"), ("gyre_param", "hyperl_bf16", "hyperl")]:
+        assert comparisons[key]["note"] == FEW_SEEDS and comparisons[key]["p_improvement"] == "", key
+    md = (EXPECTED / "results.md").read_text()
+    bf16 = next(line for line in md.splitlines() if line.startswith("| hyperl_bf16 | 1 |"))
+    assert "(n < 3: no interval)" in bf16 and "[" not in bf16 and "**" not in bf16
+    assert "| hyperl | 2 |" in md  # ks_param's reference: its own P cell is only a dash, as with any seeds
+    assert next(line for line in md.splitlines() if line.startswith("| hyperl | 2 |")).count("n < 3") == 1
+    assert "1 unfinished runs (no summary.json) left out: gyre_param/td3/quick/seed9" in md
+
+
+@pytest.mark.slow
+def test_committed_report_matches_the_committed_runs(tmp_path, capsys):
+    """The README's command on the committed runs gives the committed tables (about 2 min of one core)."""
+    study = Path(__file__).resolve().parents[1] / "docs" / "results" / "cpu-quick"
+    assert main([str(study / "runs"), "--out", str(tmp_path / "report")]) == 0
+    capsys.readouterr()
+    for name in REPORT_FILES:
+        assert_same_bytes(tmp_path / "report" / name, study / "report" / name)
+
+
+if __name__ == "__main__":  # write the expected files of the byte-for-byte test again
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as scratch:
+        fixture_study(Path(scratch) / "runs")
+        write_fixture_report(Path(scratch) / "runs", Path(scratch) / "out")
+        EXPECTED.mkdir(parents=True, exist_ok=True)
+        for name in REPORT_FILES:
+            (EXPECTED / name).write_bytes((Path(scratch) / "out" / name).read_bytes())
+    print(f"wrote {', '.join(REPORT_FILES)} to {EXPECTED}", file=sys.stderr)

@@ -18,6 +18,14 @@ Then the questions the paper's single reference cannot answer, as agent-against-
 
 Runs without ``summary.json`` (unfinished) are left out unless asked for, and counted in the report.
 
+No interval from fewer than 3 seeds (:data:`~hyperrl.report.statistics.MIN_SEEDS`): a bootstrap over one or two
+seeds only resamples them, so one seed would give ``[x, x]`` and a probability of improvement of ``1.0 [1.0, 1.0]``.
+An agent with fewer than 3 seeds keeps its means, standard deviations and final IQM, but its interval and
+``p_improvement`` cells are empty in ``results.csv`` and its ``note`` column reads ``n < 3: no interval``
+(``results.md`` writes the mark in those cells, and never sets such a row in bold). A comparison in which x or y
+has fewer than 3 seeds is kept in ``comparisons.csv``, with its seeds and final IQMs, empty ``p_improvement`` cells
+and the same note: a study still under way shows which comparisons it is to answer, and none is answered yet.
+
 The package's modules, in the order the report uses them: :mod:`~hyperrl.report.runs` (reading and choosing run
 folders), :mod:`~hyperrl.report.statistics` (rliable's interval estimates), :mod:`~hyperrl.report.tables` (the
 rows, the comparisons, CSV), :mod:`~hyperrl.report.markdown` (``results.md``), :mod:`~hyperrl.report.figures`
@@ -32,12 +40,20 @@ from hyperrl.report.command import main
 from hyperrl.report.figures import agent_colors, plot_curves
 from hyperrl.report.markdown import format_comparisons, format_markdown
 from hyperrl.report.runs import AGENT_NOTES, AGENT_ORDER, REFERENCE_AGENT, Run, group_runs, load_runs, select_runs
-from hyperrl.report.statistics import DEFAULT_REPS, DEFAULT_SEED, iqm_with_interval, probability_of_improvement
+from hyperrl.report.statistics import (
+    DEFAULT_REPS,
+    DEFAULT_SEED,
+    MIN_SEEDS,
+    iqm,
+    iqm_with_interval,
+    probability_of_improvement,
+)
 from hyperrl.report.tables import (
     COLUMNS,
     COMPARISON_COLUMNS,
     COMPARISONS,
     EXTRA_COLUMNS,
+    FEW_SEEDS,
     PAPER_EPISODES,
     PAPER_RESULTS,
     comparison_table,
@@ -72,4 +88,7 @@ __all__ = [
     "EXTRA_COLUMNS",
     "format_comparisons",
     "agent_colors",
+    "MIN_SEEDS",
+    "FEW_SEEDS",
+    "iqm",
 ]

@@ -8,8 +8,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from hyperrl.report.runs import AGENT_NOTES, REFERENCE_AGENT
-from hyperrl.report.statistics import DEFAULT_REPS, DEFAULT_SEED
-from hyperrl.report.tables import COMPARISONS, PAPER_EPISODES
+from hyperrl.report.statistics import DEFAULT_REPS, DEFAULT_SEED, MIN_SEEDS
+from hyperrl.report.tables import COMPARISONS, FEW_SEEDS, PAPER_EPISODES
 
 __all__ = ["format_markdown", "format_comparisons"]
 
@@ -35,7 +35,7 @@ def format_comparisons(
             f"| {r['env']} | {r['protocol']} | {questions.get((r['x'], r['y']), '')} "
             f"| {r['x']} ({r['seeds_x']}) | {r['y']} ({r['seeds_y']}) "
             f"| {_fmt(r['final_iqm_x'])} | {_fmt(r['final_iqm_y'])} "
-            f"| {_interval(r['p_improvement'], r['p_improvement_low'], r['p_improvement_high'])} |"
+            f"| {_interval(r['p_improvement'], r['p_improvement_low'], r['p_improvement_high'], r.get('note'))} |"
         )
     return "\n".join(out)
 
@@ -48,8 +48,17 @@ def _fmt_lr(value: float) -> str:
     return "—" if math.isnan(value) else np.format_float_scientific(value, trim="-", exp_digits=1)
 
 
-def _interval(point: float, low: float, high: float, digits: int = 2) -> str:
-    return "—" if math.isnan(point) else f"{point:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
+def _interval(point: float, low: float, high: float, note: object = "", digits: int = 2) -> str:
+    """``point [low, high]``; without an interval, the point (or ``—``) followed by the row's note."""
+    if not math.isnan(point) and not math.isnan(low):
+        return f"{point:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
+    text = _fmt(point, digits)
+    return f"{text} ({note})" if note else text
+
+
+def _few_seeds(row: dict[str, object]) -> bool:
+    """Whether the row's own agent has too few seeds for an interval (its ``note`` says so)."""
+    return FEW_SEEDS in str(row.get("note") or "")
 
 
 def _pm(mean: float, std: float) -> str:
@@ -57,7 +66,8 @@ def _pm(mean: float, std: float) -> str:
 
 
 def _best(rows: Sequence[dict[str, object]], column: str) -> float | None:
-    return max((r[column] for r in rows if not math.isnan(r[column])), default=None)
+    # One or two seeds do not make an agent the best of a table: their rows are never bold.
+    return max((r[column] for r in rows if not math.isnan(r[column]) and not _few_seeds(r)), default=None)
 
 
 def format_markdown(
@@ -87,6 +97,8 @@ def format_markdown(
         f"(rliable, {reps} resamples, seed {seed}). "
         f"P({reference} > agent): probability of improvement (Agarwal et al. 2021) of {reference} over the agent, "
         f"on the final evaluation returns, with its 95% bootstrap interval. "
+        f"An agent with fewer than {MIN_SEEDS} seeds gets neither interval nor probability of improvement "
+        f"(marked n < {MIN_SEEDS}: a bootstrap over one or two seeds only resamples them), and is never in bold. "
         f"paper: Tables 1–4 of the paper, mean ± std over 5 seeds after {PAPER_EPISODES} training episodes.",
         "",
     ]
@@ -110,16 +122,19 @@ def format_markdown(
             cells = {
                 "train_mean": _pm(r["train_mean"], r["train_std"]),
                 "eval_mean": _pm(r["eval_mean"], r["eval_std"]),
-                "final_iqm": _interval(r["final_iqm"], r["final_iqm_low"], r["final_iqm_high"]),
+                "final_iqm": _interval(
+                    r["final_iqm"], r["final_iqm_low"], r["final_iqm_high"], FEW_SEEDS if _few_seeds(r) else ""
+                ),
             }
             for column, text in cells.items():
                 if best[column] is not None and r[column] == best[column]:
                     cells[column] = f"**{text}**"
             agent = f"{r['agent']} (sensitivity)" if r["agent"] in AGENT_NOTES else r["agent"]
+            p_note = "" if r["agent"] == reference else r.get("note")  # the reference is never compared with itself
             out.append(
                 f"| {agent} | {r['seeds']} | {_fmt_lr(r['actor_lr'])} / {_fmt_lr(r['critic_lr'])} "
                 f"| {cells['train_mean']} | {cells['eval_mean']} | {cells['final_iqm']} "
-                f"| {_interval(r['p_improvement'], r['p_improvement_low'], r['p_improvement_high'])} "
+                f"| {_interval(r['p_improvement'], r['p_improvement_low'], r['p_improvement_high'], p_note)} "
                 f"| {_pm(r['paper_train_mean'], r['paper_train_std'])} "
                 f"| {_pm(r['paper_eval_mean'], r['paper_eval_std'])} |"
             )

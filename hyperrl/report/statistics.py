@@ -1,6 +1,9 @@
 """Interval estimates with rliable: the interquartile mean and the probability of improvement.
 
 Both draw a 95% stratified-bootstrap percentile interval, seeded per row so a report is the same on every call.
+The report asks for them only where every agent involved has at least :data:`MIN_SEEDS` seeds: a bootstrap over
+one or two seeds only resamples those seeds, so its interval is no estimate of anything (one seed gives
+``[x, x]``, and a probability of improvement of 1.0 with the interval ``[1.0, 1.0]``).
 """
 
 from __future__ import annotations
@@ -13,11 +16,15 @@ from contextlib import contextmanager
 
 import numpy as np
 
-__all__ = ["DEFAULT_REPS", "DEFAULT_SEED", "iqm_with_interval", "probability_of_improvement"]
+__all__ = ["DEFAULT_REPS", "DEFAULT_SEED", "MIN_SEEDS", "iqm", "iqm_with_interval", "probability_of_improvement"]
 
 DEFAULT_REPS = 2000
 
 DEFAULT_SEED = 0
+
+# The fewest seeds (finite final returns) per agent for which the report gives an interval or a probability of
+# improvement.
+MIN_SEEDS = 3
 
 
 @contextmanager
@@ -39,6 +46,20 @@ def _seeded_bootstrap(seed: int, key: str) -> Iterator[np.random.RandomState]:
             yield np.random.RandomState(entropy)
     finally:
         np.random.set_state(saved)
+
+
+def iqm(scores: np.ndarray) -> float:
+    """Interquartile mean of ``scores`` (rliable's ``aggregate_iqm``), without an interval; NaN scores dropped.
+
+    Example:
+        >>> iqm(np.array([-120.0, -100.0]))
+        -110.0
+    """
+    from rliable import metrics
+
+    scores = np.asarray(scores, dtype=float)
+    scores = scores[~np.isnan(scores)]
+    return float(metrics.aggregate_iqm(scores[:, None])) if scores.size else math.nan
 
 
 def iqm_with_interval(

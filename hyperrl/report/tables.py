@@ -1,6 +1,14 @@
 """The report's tables: one row per (env, protocol, agent), the agent-against-agent comparisons, and their CSV.
 
 The columns are :data:`COLUMNS`, then :data:`EXTRA_COLUMNS`; the comparisons' are :data:`COMPARISON_COLUMNS`.
+
+An agent with fewer than :data:`~hyperrl.report.statistics.MIN_SEEDS` (3) seeds gets no interval and no
+probability of improvement: its row keeps the means, the standard deviations and the final IQM (the mean of one
+or two seeds), leaves ``final_iqm_low``, ``final_iqm_high`` and the ``p_improvement`` cells empty, and says why
+in its ``note`` (:data:`FEW_SEEDS`). The same holds for a row whose reference agent has fewer than 3 seeds (no
+``p_improvement``), and for a comparison where either agent has: the comparison stays in the table, with its
+seeds and final IQMs, empty ``p_improvement`` cells and the note, so that a study still under way shows which
+comparisons it is to answer.
 """
 
 from __future__ import annotations
@@ -14,7 +22,14 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from hyperrl.report.runs import REFERENCE_AGENT, Run, group_runs
-from hyperrl.report.statistics import DEFAULT_REPS, DEFAULT_SEED, iqm_with_interval, probability_of_improvement
+from hyperrl.report.statistics import (
+    DEFAULT_REPS,
+    DEFAULT_SEED,
+    MIN_SEEDS,
+    iqm,
+    iqm_with_interval,
+    probability_of_improvement,
+)
 
 __all__ = [
     "PAPER_EPISODES",
@@ -23,6 +38,7 @@ __all__ = [
     "COMPARISON_COLUMNS",
     "COLUMNS",
     "EXTRA_COLUMNS",
+    "FEW_SEEDS",
     "results_table",
     "comparison_table",
     "write_csv",
@@ -84,6 +100,7 @@ COMPARISON_COLUMNS = [
     "p_improvement",
     "p_improvement_low",
     "p_improvement_high",
+    "note",
 ]
 
 COLUMNS = [
@@ -111,7 +128,11 @@ EXTRA_COLUMNS = [
     "episodes",
     "actor_lr",
     "critic_lr",
+    "note",
 ]
+
+# The note of a row or comparison left without an interval estimate: an agent in it has fewer than 3 seeds.
+FEW_SEEDS = f"n < {MIN_SEEDS}: no interval"
 
 
 def _mean_std(values: np.ndarray) -> tuple[float, float]:
@@ -125,6 +146,11 @@ def _single(values: Iterable[float | None]) -> float:
     return distinct.pop() if len(distinct) == 1 else math.nan
 
 
+def _seeds(scores: np.ndarray) -> int:
+    """The seeds the statistics use: those with a final evaluation return."""
+    return int(np.isfinite(scores).sum())
+
+
 def results_table(
     runs: Sequence[Run], reference: str = REFERENCE_AGENT, reps: int = DEFAULT_REPS, seed: int = DEFAULT_SEED
 ) -> list[dict[str, object]]:
@@ -132,7 +158,9 @@ def results_table(
 
     The runs are taken as given (see :func:`select_runs`). ``p_improvement`` compares ``reference`` with the agent
     on the same env and protocol; it is NaN on the reference's own row or where the reference has no runs. The
-    bootstrap is seeded by ``seed`` and the row, so the report is the same on every call.
+    bootstrap is seeded by ``seed`` and the row, so the report is the same on every call. Where the agent or the
+    reference has fewer than :data:`~hyperrl.report.statistics.MIN_SEEDS` seeds, the intervals and
+    ``p_improvement`` are NaN and ``note`` says so (:data:`FEW_SEEDS`); ``note`` is empty otherwise.
 
     Example:
         >>> results_table([])
@@ -145,14 +173,22 @@ def results_table(
         train_mean, train_std = _mean_std(np.array([r.training_score for r in group]))
         eval_mean, eval_std = _mean_std(np.array([r.eval_score for r in group]))
         final = np.array([r.final_eval_return for r in group])
-        iqm, iqm_low, iqm_high = iqm_with_interval(final, reps=reps, seed=seed, key=key)
+        notes = []
+        if _seeds(final) >= MIN_SEEDS:
+            final_iqm, iqm_low, iqm_high = iqm_with_interval(final, reps=reps, seed=seed, key=key)
+        else:
+            final_iqm, iqm_low, iqm_high = iqm(final), math.nan, math.nan
+            notes.append(FEW_SEEDS)
         p_improvement = p_low = p_high = math.nan
         reference_runs = groups.get((env, protocol, reference))
         if reference_runs and agent != reference:
             reference_final = np.array([r.final_eval_return for r in reference_runs])
-            p_improvement, p_low, p_high = probability_of_improvement(
-                reference_final, final, reps=reps, seed=seed, key=key
-            )
+            if _seeds(reference_final) < MIN_SEEDS:
+                notes.append(f"{reference} n < {MIN_SEEDS}: no P({reference} > agent)")
+            elif not notes:
+                p_improvement, p_low, p_high = probability_of_improvement(
+                    reference_final, final, reps=reps, seed=seed, key=key
+                )
         paper = PAPER_RESULTS.get(env, {}).get(agent, (math.nan,) * 4)
         table.append(
             {
@@ -163,7 +199,7 @@ def results_table(
                 "train_std": train_std,
                 "eval_mean": eval_mean,
                 "eval_std": eval_std,
-                "final_iqm": iqm,
+                "final_iqm": final_iqm,
                 "final_iqm_low": iqm_low,
                 "final_iqm_high": iqm_high,
                 "p_improvement": p_improvement,
@@ -177,6 +213,7 @@ def results_table(
                 "episodes": _budget(group),
                 "actor_lr": _single(r.actor_lr for r in group),
                 "critic_lr": _single(r.critic_lr for r in group),
+                "note": "; ".join(notes),
             }
         )
     return table
@@ -192,7 +229,9 @@ def comparison_table(
     """One row per ``(env, protocol)`` and comparison ``(x, y, _)`` where both agents have runs: P(x > y) (rliable).
 
     ``results`` is :func:`results_table` of the same runs, whose final IQMs the rows repeat. The bootstrap is
-    seeded by ``seed`` and the row, as in :func:`results_table`.
+    seeded by ``seed`` and the row, as in :func:`results_table`. Where x or y has fewer than
+    :data:`~hyperrl.report.statistics.MIN_SEEDS` seeds the row is kept with NaN ``p_improvement`` cells and the
+    ``note`` :data:`FEW_SEEDS`; ``note`` is empty otherwise.
 
     Example:
         >>> comparison_table([], [])
@@ -208,7 +247,11 @@ def comparison_table(
                 continue
             scores_x, scores_y = finals[(env, protocol, x)], finals[(env, protocol, y)]
             key = f"{env}/{protocol}/{x}>{y}"
-            p, low, high = probability_of_improvement(scores_x, scores_y, reps=reps, seed=seed, key=key)
+            few = min(_seeds(scores_x), _seeds(scores_y)) < MIN_SEEDS
+            if few:
+                p = low = high = math.nan
+            else:
+                p, low, high = probability_of_improvement(scores_x, scores_y, reps=reps, seed=seed, key=key)
             table.append(
                 {
                     "env": env,
@@ -222,6 +265,7 @@ def comparison_table(
                     "p_improvement": p,
                     "p_improvement_low": low,
                     "p_improvement_high": high,
+                    "note": FEW_SEEDS if few else "",
                 }
             )
     return table
