@@ -71,11 +71,16 @@ def _schema_type(hint: Any) -> Any:
     """The annotation OmegaConf can check for ``hint``; ``None`` where it cannot express it.
 
     Tuples become lists (yaml and the command line write lists; the library converts them back),
-    ``X | None`` stays optional and a union of primitives stays a union.
+    ``X | None`` stays optional, a union of primitives stays a union, and dataclasses and ``dict[str, X]`` stay.
     """
     if hint in _PRIMITIVES or hint is Any:
         return hint
+    if dataclasses.is_dataclass(hint):  # a typed record (a gymnasium env's parameter): OmegaConf checks its fields
+        return hint
     origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin in (dict, Mapping) and len(args) == 2 and args[0] is str:
+        value = _schema_type(args[1])
+        return None if value is None else dict[str, value]
     if origin in (Union, types.UnionType):
         members = [a for a in args if a is not type(None)]
         mapped = [_schema_type(a) for a in members]
@@ -274,6 +279,8 @@ def _type_words(hint: Any) -> str:
     if origin in (Union, types.UnionType):
         words = [_type_words(a) for a in args if a is not type(None)]
         return " or ".join(words + (["null"] if type(None) in args else []))
+    if origin is dict:
+        return "a mapping"
     if origin is list:
         return f"a list of {_type_words(args[0]).removeprefix('a ').removeprefix('an ')}s" if args else "a list"
     return {

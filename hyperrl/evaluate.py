@@ -37,7 +37,7 @@ from tqdm.auto import tqdm  # noqa: E402
 from hyperrl.atomic import replacing, save_figure, write_csv  # noqa: E402
 from hyperrl.cli import OneLineArgumentParser, UsageError, check_output_folder, fail, os_error  # noqa: E402
 from hyperrl.dynamics._checks import check_seed  # noqa: E402
-from hyperrl.envs import resolve_system  # noqa: E402
+from hyperrl.envs import make_env, resolve_system  # noqa: E402
 from hyperrl.envs.factory import env_keywords, import_object  # noqa: E402
 from hyperrl.estimation import make_params_transform, parse_params_source  # noqa: E402
 from hyperrl.evaluation import GridAxis, evaluate_grid, grid_values, map_axes, map_episodes_per_cell  # noqa: E402
@@ -99,8 +99,15 @@ def _load(path: Path) -> EvaluatedRun:
 
 
 def _training_box(env_cfg: dict[str, Any], axes: tuple[GridAxis, GridAxis]) -> tuple[tuple[float, float], ...]:
-    """The training range of each axis: the yaml's ``<name>_range``, else the constructor's default."""
+    """The training range of each axis: the yaml's ``<name>_range``, else the constructor's default.
+
+    A system whose ranges live elsewhere in its yaml (``system: gym``: ``parameters.<name>.range``) is asked
+    for the env's own ``<name>_range``.
+    """
     keywords = env_keywords(resolve_system(env_cfg["system"]))
+    if any(f"{a.name}_range" not in env_cfg and f"{a.name}_range" not in keywords for a in axes):
+        env = make_env(env_cfg, batch_size=1, seed=0)
+        return tuple(tuple(float(v) for v in getattr(env, f"{a.name}_range")) for a in axes)
     ranges = [env_cfg.get(f"{a.name}_range", keywords[f"{a.name}_range"].default) for a in axes]
     return tuple(tuple(float(v) for v in r) for r in ranges)
 

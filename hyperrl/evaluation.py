@@ -168,6 +168,10 @@ def map_axes(env_cfg: Mapping[str, Any]) -> tuple[GridAxis, GridAxis]:
     if cls.map_axes is not None:
         return tuple(GridAxis(str(name), float(low), float(high)) for name, low, high in cls.map_axes)  # type: ignore[return-value]
     env = make_env(env_cfg, batch_size=1, seed=0)
+    if len(env.param_names) < 2:
+        raise ValueError(
+            f"{env_cfg.get('name', cls.__name__)} has one parameter, {env.param_names[0]}; a map needs two"
+        )
     missing = [name for name in env.param_names[:2] if not hasattr(env, f"{name}_range")]
     if missing:
         raise ValueError(f"{cls.__name__} declares no map_axes and has no {missing[0]}_range to map over")

@@ -29,7 +29,7 @@ def test_short_names_come_from_the_classes_and_paths_import_any_subclass():
 @pytest.mark.parametrize(
     "system, message",
     [
-        ("nope", "unknown env system 'nope'; choose one of ['gyre', 'ks'] or the import path"),
+        ("nope", "unknown env system 'nope'; choose one of ['gym', 'gyre', 'ks'] or the import path"),
         ("no_such_package.Env", "cannot import 'no_such_package' for 'no_such_package.Env'"),
         ("hyperrl.envs.NoSuchEnv", "module 'hyperrl.envs' has no 'NoSuchEnv'"),
         ("hyperrl.envs.make_env", "env system 'hyperrl.envs.make_env' is not a subclass of hyperrl.envs.ParametricEnv"),

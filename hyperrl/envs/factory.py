@@ -24,6 +24,9 @@ __all__ = [
 
 # The library's own systems, registered under the short names they declare themselves.
 SYSTEMS: dict[str, type[ParametricEnv]] = {cls.system_name: cls for cls in (KSEnv, GyreEnv)}  # type: ignore[misc]
+# Short names of systems built from their configuration (any gymnasium env, ``system: gym``), by import path:
+# imported on first use, and not in SYSTEMS, whose per-system tables (map axes, MPC defaults) they have no entry in.
+CONFIGURED_SYSTEMS: dict[str, str] = {"gym": "hyperrl.envs.gym_param.GymParamEnv"}
 # Constructor arguments the library sets itself (make_env): not configuration keys.
 TRAINER_SET_ENV_ARGS = frozenset({"batch_size", "device", "seed"})
 
@@ -62,10 +65,11 @@ def resolve_system(system: Any) -> type[ParametricEnv]:
     """
     if isinstance(system, str) and system in SYSTEMS:
         return SYSTEMS[system]
+    system = CONFIGURED_SYSTEMS.get(system, system) if isinstance(system, str) else system
     if not isinstance(system, str) or "." not in system:
         raise ValueError(
-            f"unknown env system {system!r}; choose one of {sorted(SYSTEMS)} or the import path of a "
-            "ParametricEnv subclass (my_package.envs.MyEnv)"
+            f"unknown env system {system!r}; choose one of {sorted([*SYSTEMS, *CONFIGURED_SYSTEMS])} or the import "
+            "path of a ParametricEnv subclass (my_package.envs.MyEnv)"
         )
     cls = import_object(system)
     if not (inspect.isclass(cls) and issubclass(cls, ParametricEnv)):
