@@ -11,7 +11,7 @@ from hyperrl.evaluation import DEFAULT_AXES, DEFAULT_EPISODES_PER_CELL, GridAxis
 
 
 class FixedGyre(GyreEnv):
-    """A user's subclass: no short name, no map axes, no planning model of its own but the gyre's (inherited)."""
+    """A user's subclass: no short name, no map axes, no planning model (the gyre's transition, inherited)."""
 
     system_name = None
     map_axes = None
@@ -71,10 +71,19 @@ def test_a_class_without_map_axes_maps_its_first_two_parameters_over_their_train
         map_axes({"system": f"{__name__}.FixedGyre"})
 
 
-def test_a_class_without_a_planning_model_says_so():
-    env = FixedGyre(batch_size=[1], seed=0)
-    with pytest.raises(ValueError, match=r"^tests.test_systems.FixedGyre has no planning model$|has no planning model"):
-        planning_model(env)
-    with pytest.raises(ValueError, match="has no planning model"):
-        default_mpc(FixedGyre)
+def test_a_class_without_a_planning_model_is_planned_through_its_transition():
+    assert type(planning_model(FixedGyre(batch_size=[1], seed=0))).__name__ == "TransitionModel"
+    assert default_mpc(FixedGyre).candidates == 0  # the generic gradient MPC
     assert type(planning_model(GyreEnv(batch_size=[1], seed=0))).__name__ == "GyreModel"
+
+
+class NoTransitionGyre(FixedGyre):
+    transition = ParametricEnv.transition
+
+
+def test_a_class_without_a_transition_says_so():
+    env = NoTransitionGyre(batch_size=[1], seed=0)
+    with pytest.raises(ValueError, match=r"NoTransitionGyre has no transition to plan through$"):
+        planning_model(env)
+    with pytest.raises(ValueError, match="has no transition"):
+        default_mpc(NoTransitionGyre)

@@ -3,17 +3,23 @@
     python examples/reaction_diffusion/gap.py RUN... --out DIR [--cells N] [--episodes-per-cell K] [--seed S]
 
 RUN is a run folder or a folder of runs of :class:`~reaction_diffusion.ReactionDiffusionEnv`. On the map of
-the class's ``map_axes`` (``N x N`` cells), every run, uniform random actions and the clipped LQR
-(``lqr.py``) face the same episodes per cell (:func:`hyperrl.evaluation.evaluate_grid`, one seed), and
+the class's ``map_axes`` (``N x N`` cells), every run, uniform random actions, the clipped LQR (``lqr.py``)
+and MPC (:func:`hyperrl.control.mpc` with its defaults, planning through the env's transition) face the same
+episodes per cell (:func:`hyperrl.evaluation.evaluate_grid`, one seed), and
 
 - ``DIR/gap.csv``: one row per run and cell: ``agent, seed, lam, c, return_mean, random_return_mean,
-  lqr_return_mean, bound_mean, gap, cost_ratio, lqr_saturated_episodes, in_training_range, run``, with
-  ``gap = (R_agent - R_random) / (R_lqr - R_random)`` (1: as good as LQR, 0: no better than random) and
-  ``cost_ratio = R_agent / R_lqr`` (the agent's cost in units of the optimal cost, >= 1 up to saturation:
-  random actions cost so much that the gap of any stabilising policy is close to 1);
-- ``DIR/gap_summary.csv``: per agent, the mean over seeds and cells of ``gap`` and ``cost_ratio``, inside and
-  outside the training range;
+  lqr_return_mean, bound_mean, gap, cost_ratio, lqr_saturated_episodes, in_training_range, run,
+  mpc_return_mean, mpc_cost_ratio``, with ``gap = (R_agent - R_random) / (R_lqr - R_random)`` (1: as good
+  as LQR, 0: no better than random), ``cost_ratio = R_agent / R_lqr`` (the agent's cost in units of the
+  optimal cost, >= 1 up to saturation: random actions cost so much that the gap of any stabilising policy
+  is close to 1) and ``mpc_cost_ratio = R_mpc / R_lqr``, MPC's own distance from the exact optimum (it
+  respects the action bounds, so it may dip below 1 where the clipped LQR saturates);
+- ``DIR/gap_summary.csv``: per agent, and for MPC, the mean over seeds and cells of ``gap`` and
+  ``cost_ratio``, inside and outside the training range;
 - ``DIR/gap_<agent>.png``: the map of the gap (mean over seeds) and of ``log10(cost_ratio)`` per agent.
+
+``--no-mpc`` leaves MPC out (its columns empty). On the default 9 x 9 map with 16 episodes per cell, MPC
+plans for all 1296 episodes at once.
 
 Bad input is one line ``error: ...`` and exit code 2, before any work.
 """
@@ -23,7 +29,9 @@ from __future__ import annotations
 import json
 import logging
 import sys
+import time
 from collections import defaultdict
+from dataclasses import asdict
 from pathlib import Path
 
 import matplotlib
@@ -40,16 +48,23 @@ from reaction_diffusion import ReactionDiffusionEnv  # noqa: E402
 
 from hyperrl.atomic import save_figure, write_csv  # noqa: E402
 from hyperrl.cli import OneLineArgumentParser, UsageError, fail  # noqa: E402
+from hyperrl.control import mpc, mpc_settings  # noqa: E402
 from hyperrl.envs import make_env, resolve_system  # noqa: E402
 from hyperrl.evaluate import find_runs  # noqa: E402
-from hyperrl.evaluation import evaluate_grid, grid_values, map_axes, map_episodes_per_cell  # noqa: E402
+from hyperrl.evaluation import (  # noqa: E402
+    evaluate_grid,
+    grid_values,
+    map_axes,
+    map_episodes_per_cell,
+    rollout_returns,
+)
 from hyperrl.plots import map_grid_figure  # noqa: E402
 from hyperrl.policy import load_policy  # noqa: E402
 
 log = logging.getLogger("gap")
 COLUMNS = [
     "agent", "seed", "lam", "c", "return_mean", "random_return_mean", "lqr_return_mean", "bound_mean", "gap",
-    "cost_ratio", "lqr_saturated_episodes", "in_training_range", "run",
+    "cost_ratio", "lqr_saturated_episodes", "in_training_range", "run", "mpc_return_mean", "mpc_cost_ratio",
 ]  # fmt: skip
 
 
@@ -61,6 +76,7 @@ def _parse(argv: list[str] | None):
     parser.add_argument("--episodes-per-cell", type=int, default=None, help="the class's map_episodes_per_cell")
     parser.add_argument("--seed", type=int, default=0, help="seed of the shared episodes")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--no-mpc", dest="mpc", action="store_false", help="leave MPC out")
     args = parser.parse_args(argv)
     if args.cells < 1:
         raise UsageError(f"--cells must be >= 1, got {args.cells}")
@@ -95,9 +111,21 @@ def _load_runs(paths: list[Path]) -> list[dict]:
     return runs
 
 
-@torch.no_grad()
-def references(env_cfg: dict, grid: dict, episodes: int, seed: int) -> dict[str, np.ndarray]:
-    """Random actions, clipped LQR and the unconstrained bound per cell, on the episodes every run sees."""
+def references(env_cfg: dict, grid: dict, episodes: int, seed: int, with_mpc: bool = True) -> dict[str, np.ndarray]:
+    """Random actions, clipped LQR, MPC and the unconstrained bound per cell, on the episodes every run sees."""
+    with torch.no_grad():
+        out = _fixed_references(env_cfg, grid, episodes, seed)
+    starts_env, starts = out.pop("starts")
+    if with_mpc:  # MPC differentiates through the transition: outside no_grad
+        start = time.process_time()
+        rollout = mpc(starts_env, starts_env.reset(starts), seed=seed)
+        returns = rollout_returns(rollout)["return"].double().reshape(*out["lqr"].shape, episodes)
+        out["mpc"] = returns.mean(-1).numpy()
+        log.info("mpc: %d episodes in %.0f CPU s", starts.numel(), time.process_time() - start)
+    return out
+
+
+def _fixed_references(env_cfg: dict, grid: dict, episodes: int, seed: int) -> dict:
     random = evaluate_grid(env_cfg, None, grid, episodes, seed=seed)
     env = make_env(env_cfg, batch_size=1, seed=0)
     policy = lqr_policy(env)
@@ -120,6 +148,7 @@ def references(env_cfg: dict, grid: dict, episodes: int, seed: int) -> dict[str,
         "saturated": saturated.numpy(),
         name_1: lqr[name_1].numpy(),
         name_2: lqr[name_2].numpy(),
+        "starts": (starts_env, starts),
     }
 
 
@@ -136,7 +165,8 @@ def main(argv: list[str] | None = None) -> int:
     episodes = args.episodes_per_cell or map_episodes_per_cell(env_cfg)
     values = grid_values(axes, args.cells)
     grid = {a.name: v for a, v in zip(axes, values, strict=True)}
-    ref = references(env_cfg, grid, episodes, args.seed)
+    ref = references(env_cfg, grid, episodes, args.seed, with_mpc=args.mpc)
+    mpc_ratio = ref["mpc"] / ref["lqr"] if args.mpc else None
     env = make_env(env_cfg, batch_size=1, seed=0)
     box = [getattr(env, f"{a.name}_range") for a in axes]
     v1, v2 = ref[axes[0].name], ref[axes[1].name]
@@ -154,7 +184,8 @@ def main(argv: list[str] | None = None) -> int:
                 [run["agent"], run["seed"], f"{v1[i, j]:.6g}", f"{v2[i, j]:.6g}", f"{result[i, j]:.6g}",
                  f"{ref['random'][i, j]:.6g}", f"{ref['lqr'][i, j]:.6g}", f"{ref['bound'][i, j]:.6g}",
                  f"{gap[i, j]:.6g}", f"{ratio[i, j]:.6g}", f"{ref['saturated'][i, j]:.4g}", bool(inside[i, j]),
-                 str(run["path"])]
+                 str(run["path"]), f"{ref['mpc'][i, j]:.6g}" if args.mpc else "",
+                 f"{mpc_ratio[i, j]:.6g}" if args.mpc else ""]
             )  # fmt: skip
     args.out.mkdir(parents=True, exist_ok=True)
     write_csv(args.out / "gap.csv", COLUMNS, rows)
@@ -170,6 +201,12 @@ def main(argv: list[str] | None = None) -> int:
             label="gap  /  log10 cost ratio", suptitle=f"{agent} ({len(gaps[agent])} seeds) vs the exact LQR optimum",
         )  # fmt: skip
         save_figure(fig, args.out / f"gap_{agent}.png")
+    if args.mpc:
+        mpc_gap = (ref["mpc"] - ref["random"]) / (ref["lqr"] - ref["random"])
+        for where, mask in (("inside", inside), ("outside", ~inside)):
+            if mask.any():
+                summary.append(["mpc", "", where, f"{mpc_gap[mask].mean():.6g}", f"{mpc_ratio[mask].mean():.6g}"])
+        log.info("mpc: mean gap %.4f, mean cost ratio %.4f", mpc_gap.mean(), mpc_ratio.mean())
     write_csv(args.out / "gap_summary.csv", ["agent", "seeds", "cells", "gap_mean", "cost_ratio_mean"], summary)
     settings = {
         "cells": args.cells,
@@ -177,6 +214,7 @@ def main(argv: list[str] | None = None) -> int:
         "seed": args.seed,
         "axes": [vars(a) for a in axes],
         "lqr_saturated_episodes_mean": float(ref["saturated"].mean()),
+        "mpc": asdict(mpc_settings(make_env(env_cfg, batch_size=1, seed=0))) if args.mpc else None,
         "runs": [str(r["path"]) for r in runs],
     }
     (args.out / "gap.json").write_text(json.dumps(settings, indent=2))

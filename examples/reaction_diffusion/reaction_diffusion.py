@@ -9,7 +9,9 @@ The state is the solution at ``n_points`` grid points; second-order central diff
 ``dy/dt = A(mu) y + B a`` (:func:`rd_operator`, :func:`gaussian_actuators`). A zero-order hold of the action
 over the control interval ``dt`` is integrated exactly through the matrix exponential of the augmented matrix
 ``[[A, B], [0, 0]] dt`` (:func:`zero_order_hold`), so the discrete-time linear model ``y' = A_d y + B_d a``
-*is* the env, and the discrete LQR of ``lqr.py`` is its exact optimum. Mode ``k`` (wavenumber
+*is* the env, and the discrete LQR of ``lqr.py`` is its exact optimum. That step is written once, as the
+class's pure :meth:`~ReactionDiffusionEnv.transition`, which the env's step calls and through which
+``python -m hyperrl.control`` plans (MPC). Mode ``k`` (wavenumber
 ``2 pi k / L``) grows at ``lam - D k^2`` (up to the discretisation): with the defaults (``L = 2 pi``,
 ``D = 0.1``) the longest waves are unstable for every ``lam > 0.1``, and ``k = 2`` too for ``lam > 0.4``.
 """
@@ -22,6 +24,7 @@ import torch
 from tensordict import TensorDictBase
 
 from hyperrl.envs import ParametricEnv
+from hyperrl.envs.base import Transition
 
 __all__ = ["ReactionDiffusionEnv", "rd_operator", "gaussian_actuators", "zero_order_hold"]
 
@@ -167,6 +170,7 @@ class ReactionDiffusionEnv(ParametricEnv):
         self._y = torch.zeros(self.n_envs, n_points, dtype=dtype, device=self.device)
         self._A_d = torch.zeros(self.n_envs, n_points, n_points, dtype=dtype, device=self.device)
         self._B_d = torch.zeros(self.n_envs, n_points, n_actuators, dtype=dtype, device=self.device)
+        self._last_matrices: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
 
     # ------------------------------------------------------------------ the model (also what lqr.py uses)
     def continuous_model(self, params: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -181,6 +185,46 @@ class ReactionDiffusionEnv(ParametricEnv):
         """``(A_d, B_d)`` of one control step for ``params`` ``(*batch, 2)``, float64: the env steps with these."""
         A, B = self.continuous_model(params)
         return zero_order_hold(A, B, self.dt)
+
+    def step_matrices(self, params: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(A_d, B_d)`` of :meth:`discrete_model` in the env's dtype, for the transition.
+
+        The env's own parameters get the matrices the env computed when their episodes started (the running
+        episodes' step); other parameters are computed, and the last ones kept, so a planner stepping one
+        horizon pays for one matrix exponential. Parameters that require a gradient are always computed
+        (differentiably: the fit of mu through the physics).
+        """
+        if params.requires_grad:
+            A_d, B_d = self.discrete_model(params)
+            return A_d.to(self.dtype), B_d.to(self.dtype)
+        if _same(params, self._params):
+            return self._A_d, self._B_d
+        if self._last_matrices is None or not _same(params, self._last_matrices[0]):
+            A_d, B_d = self.discrete_model(params)
+            self._last_matrices = (params.clone(), A_d.to(self.dtype), B_d.to(self.dtype))
+        return self._last_matrices[1], self._last_matrices[2]
+
+    def transition(
+        self, state: torch.Tensor, step_count: torch.Tensor | int, action: torch.Tensor, params: torch.Tensor
+    ) -> Transition:
+        """``y' = A_d(mu) y + B_d a``, costed on the state before the step (the env's step); no termination.
+
+        ``state`` ``(*lead, n_points)``, ``action`` ``(*lead, n_actuators)`` and ``params`` ``(*lead, 2)``
+        broadcast; the step is time-invariant, so ``step_count`` is not used. Computed in the env's dtype.
+
+        Example:
+            >>> from reaction_diffusion import ReactionDiffusionEnv
+            >>> env = ReactionDiffusionEnv(batch_size=[3], seed=0)
+            >>> td = env.reset()
+            >>> out = env.transition(env.state[:, None], 0, torch.zeros(3, 8, 4), td["params"][:, None])
+            >>> out.next_state.shape, out.reward.shape   # 8 candidate actions per instance
+            (torch.Size([3, 8, 16]), torch.Size([3, 8]))
+        """
+        A_d, B_d = self.step_matrices(params)
+        state_cost = self.grid_spacing * torch.sum(state**2, dim=-1)
+        action_cost = self.alpha * torch.sum(action**2, dim=-1)
+        next_state = (A_d @ state[..., None] + B_d @ action[..., None]).squeeze(-1)
+        return Transition.of(next_state, state_cost, action_cost)
 
     @property
     def state_weight(self) -> float:
@@ -217,10 +261,12 @@ class ReactionDiffusionEnv(ParametricEnv):
         return torch.cat((self._y, elapsed), dim=-1).reshape(*self.batch_size, self.obs_dim)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = self._action(tensordict)
-        state_cost = self.grid_spacing * torch.sum(self._y**2, dim=-1)
-        action_cost = self.alpha * torch.sum(action**2, dim=-1)
-        self._y = (self._A_d @ self._y[:, :, None] + self._B_d @ action[:, :, None]).squeeze(-1)
+        out = self.transition(self._y, self._step_count, self._action(tensordict), self._params)
+        self._y = out.next_state
         self._step_count += 1
         truncated = self._step_count >= self.max_steps
-        return self._pack_step(state_cost, action_cost, torch.zeros_like(truncated), truncated)
+        return self._pack_step(out.state_cost, out.action_cost, out.terminated, truncated)
+
+
+def _same(a: torch.Tensor, b: torch.Tensor) -> bool:
+    return a.shape == b.shape and a.dtype == b.dtype and a.device == b.device and torch.equal(a, b)

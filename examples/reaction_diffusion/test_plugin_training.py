@@ -1,4 +1,4 @@
-"""A system the library has never seen, through the standard commands: train, load, evaluate, report, gap to LQR.
+"""A system the library has never seen, through the standard commands: train, load, evaluate, report, MPC, gap to LQR.
 
 Every command runs as a user runs it: a subprocess with this folder on ``PYTHONPATH`` and the env yaml in
 ``--config-dir``; nothing inside ``hyperrl/`` names the system.
@@ -77,16 +77,20 @@ def test_evaluate_report_and_the_gap_to_lqr_run_on_it(trained, tmp_path):
         agent = float(cell["return_mean"])
         assert random < lqr <= bound + 1e-4 * abs(bound)  # LQR beats random and never beats the optimum
         assert float(cell["gap"]) == pytest.approx((agent - random) / (lqr - random), rel=1e-4)
+        mpc = float(cell["mpc_return_mean"])  # MPC through the transition: close to the optimum, never past it
+        assert random < mpc <= bound + 1e-4 * abs(bound) and float(cell["mpc_cost_ratio"]) < 1.1
 
 
-def test_control_says_the_system_has_no_planning_model(trained, tmp_path, capsys):
-    from hyperrl.control.__main__ import main
-
-    with pytest.raises(SystemExit) as exit_:
-        main([str(trained), "--episodes", "2", "--out", str(tmp_path / "oc")])
-    assert exit_.value.code == 2
-    assert capsys.readouterr().err.strip() == "error: reaction_diffusion.ReactionDiffusionEnv has no planning model"
-    assert not (tmp_path / "oc").exists()
+def test_control_plans_for_it_through_its_transition(trained, tmp_path):
+    """``python -m hyperrl.control`` on the user's system: MPC through the class's transition, no planning model."""
+    out = tmp_path / "oc"
+    proc = run(sys.executable, "-m", "hyperrl.control", str(trained), "--episodes", "2", "--out", str(out),
+               "--max-steps", "10", "--mpc-horizon", "5", "--mpc-iterations", "3")  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    with open(out / "oc_gap.csv") as fh:
+        rows = {row["agent"]: row for row in csv.DictReader(fh)}
+    assert list(rows) == ["hyperl", "mpc", "zero", "random"]  # no open loop by default for a generic model
+    assert float(rows["mpc"]["return_mean"]) > float(rows["random"]["return_mean"])
 
 
 def _preflight_error(*overrides: str) -> str:

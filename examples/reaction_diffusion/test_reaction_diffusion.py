@@ -112,6 +112,17 @@ def test_the_bound_is_optimal_against_perturbed_gains_and_random_actions():
     assert random.mean() < detuned.mean()
 
 
+def test_mpc_through_the_transition_comes_within_a_percent_of_the_exact_optimum():
+    from hyperrl.control import mpc, start_state
+
+    env = ReactionDiffusionEnv(batch_size=[8], seed=1)
+    instances = start_state(env, env.reset())
+    bound = -optimal_cost(env, instances["params"], instances["state"])
+    returns = rollout_returns(mpc(env, env.reset(instances.clone())))["return"].double().reshape(-1)
+    assert bool((returns <= bound + 1e-4 * bound.abs()).all())  # the unconstrained optimum is a bound
+    assert float((returns / bound).mean()) < 1.01  # the default (generic) MPC: 0.3% on 32 such episodes
+
+
 def test_check_env_specs_and_the_contract():
     for batch in ([3], [2, 2]):
         check_env_specs(ReactionDiffusionEnv(batch_size=batch, seed=0))

@@ -81,10 +81,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         system = str(env_cfg.get("system"))
         try:
             env_cls = resolve_system(system)
-            if env_cls.planning_model is None:
-                raise ValueError(f"{system} has no planning model")
             model_cls = planning_model_class(env_cls)
-        except ValueError as err:  # a system that does not import, names no model, or a model that does not import
+        except ValueError as err:  # a system that does not import, has no transition, or a model that does not import
             raise UsageError(str(err)) from None
         overrides = {
             key: getattr(args, f"mpc_{key}")

@@ -1,7 +1,7 @@
 """Open-loop optimal control and receding-horizon MPC of the envs, rolled out through the real env.
 
-Planning happens in the differentiable model (:mod:`hyperrl.control.models`); what is returned is always
-the rollout of the chosen actions through the env's own ``step``, with the keys and shape of
+Planning happens through the system's differentiable transition (:mod:`hyperrl.control.models`); what is
+returned is always the rollout of the chosen actions through the env's own ``step``, with the keys and shape of
 ``env.rollout`` (``(*batch, T)``), so a planner that exploits a flaw of its model is caught there. Rows are
 not reset when their episode ends (a gyre particle at its goal, a diverged KS state):
 :func:`hyperrl.evaluation.rollout_returns` counts each row's first episode, as for any rollout.
@@ -41,7 +41,7 @@ logger = logging.getLogger(__name__)
 
 
 def default_mpc(env_cls: type[ParametricEnv]) -> PlannerSettings:
-    """The MPC defaults of a system: its planning model's ``mpc_defaults`` (``ValueError`` if it has none).
+    """The MPC defaults of a system: its planning model's ``mpc_defaults`` (``ValueError`` without a transition).
 
     Example:
         >>> from hyperrl.envs import KSEnv

@@ -1,11 +1,15 @@
-"""Differentiable, batched planning models of the envs: the env's own step, as a pure function.
+"""Planning models: a system's own transition, with what a planner needs to know about that system.
 
-A planner needs to simulate many candidate action sequences from the env's true current state without
-touching the env. Each model here repeats its env's ``_step`` arithmetic (same dynamics call, same
-clamping, same costs, same termination), but as a function of tensors with arbitrary leading dimensions
-``(*batch, *candidates)``, so autograd can differentiate through it and one call evaluates a whole
-population of plans. Only :func:`horizon_return` (and the env's real ``step``, for the final rollout)
-is used by the planners.
+A planner simulates many candidate action sequences from the env's true current state without touching the
+env. It does so through the system's pure transition, :meth:`hyperrl.envs.ParametricEnv.transition` (the
+function the env's own ``_step`` calls, so the planner's model *is* the env), on tensors with arbitrary leading
+dimensions ``(*batch, *candidates)``: autograd differentiates through it and one call evaluates a whole
+population of plans. A planning model adds only what is about planning: the system's MPC defaults, a smooth
+stand-in for its termination (for gradients) and a rough cost-to-go at the horizon.
+:class:`TransitionModel` is the generic one, for any system with a transition (a user's own included);
+:class:`GyreModel` and :class:`KSModel` are tuned for the library's systems, which name them by import path
+(``planning_model``). Only :func:`horizon_return` (and the env's real ``step``, for the final rollout) is used
+by the planners.
 """
 
 from __future__ import annotations
@@ -15,16 +19,77 @@ from typing import Any, ClassVar
 
 import torch
 
-from hyperrl.dynamics import gyre_step
 from hyperrl.envs import GyreEnv, KSEnv, ParametricEnv
+from hyperrl.envs.base import Transition
 from hyperrl.envs.factory import import_object, system_label
 
-__all__ = ["GyreModel", "KSModel", "PlanningModel", "planning_model", "planning_model_class", "horizon_return"]
+__all__ = [
+    "TransitionModel", "GyreModel", "KSModel", "PlanningModel", "planning_model", "planning_model_class",
+    "horizon_return",
+]  # fmt: skip
 
 
-@dataclass
-class GyreModel:
-    """The controlled double gyre of :class:`~hyperrl.envs.GyreEnv` as a function of tensors.
+@dataclass(eq=False)
+class TransitionModel:
+    """Any system with a :meth:`~hyperrl.envs.ParametricEnv.transition`, planned for through it.
+
+    Gradient MPC by default (60 Adam steps through the transition on a 30-step horizon, re-planned every 5
+    steps), no cost-to-go at the horizon and the exact termination. A system's own planning model subclasses
+    this and overrides the class attributes and methods that its physics makes worth tuning.
+
+    Example:
+        >>> import torch
+        >>> from hyperrl.envs import GyreEnv
+        >>> env = GyreEnv(batch_size=[3], seed=0)
+        >>> td = env.reset()
+        >>> out = TransitionModel(env).transition(env.state, 0, torch.zeros(3, 2), td["params"])
+        >>> out.next_state.shape, out.reward.shape
+        (torch.Size([3, 2]), torch.Size([3]))
+    """
+
+    env: ParametricEnv
+
+    # Measured on the reaction-diffusion example (examples/reaction_diffusion), whose exact optimum is LQR: on 32
+    # episodes of its training range this comes within 0.3% of the optimal cost. 15 iterations on a 20-step
+    # horizon lose 8%, 30 on 20 steps 2%; a 50-step horizon (the whole episode) loses more than 30 steps (the
+    # unstable modes make the long-horizon gradient ill-conditioned for Adam).
+    #: Keywords of :class:`hyperrl.control.PlannerSettings`: what ``mpc`` does by default for this system.
+    mpc_defaults: ClassVar[dict[str, Any]] = {"horizon": 30, "iterations": 60, "replan_every": 5, "lr": 0.1}
+    #: A cheap gradient-only planner, the figure an MPC setting has to beat.
+    crude_mpc: ClassVar[dict[str, Any]] = {"horizon": 10, "iterations": 15, "replan_every": 5, "lr": 0.1}
+    #: Whether ``python -m hyperrl.control --open-loop auto`` also optimises whole episodes open loop.
+    open_loop_by_default: ClassVar[bool] = False
+
+    @classmethod
+    def from_env(cls, env: ParametricEnv) -> TransitionModel:
+        return cls(env)
+
+    @property
+    def action_dim(self) -> int:
+        return self.env.action_dim
+
+    @property
+    def max_steps(self) -> int:
+        return self.env.max_steps
+
+    def transition(
+        self, state: torch.Tensor, step_count: int, action: torch.Tensor, params: torch.Tensor
+    ) -> Transition:
+        """The system's transition (:meth:`hyperrl.envs.ParametricEnv.transition`) of control step ``step_count``."""
+        return self.env.transition(state, step_count, action, params)
+
+    def soft_alive(self, state: torch.Tensor, params: torch.Tensor, temperature: float) -> torch.Tensor:
+        """A smooth stand-in for "the episode goes on" after reaching ``state``; here always 1."""
+        return torch.ones(state.shape[:-1], dtype=state.dtype, device=state.device)
+
+    def cost_to_go(self, state: torch.Tensor, step_count: int, params: torch.Tensor) -> torch.Tensor:
+        """An estimate of the cost left when a plan ends in ``state`` at step ``step_count``; here 0."""
+        return torch.zeros(state.shape[:-1], dtype=state.dtype, device=state.device)
+
+
+@dataclass(eq=False)
+class GyreModel(TransitionModel):
+    """Planning the controlled double gyre of :class:`~hyperrl.envs.GyreEnv`: cross-entropy sampling by default.
 
     State: the particle position ``(..., 2)``; params ``[x_target, y_target, A, omega]``.
 
@@ -34,20 +99,12 @@ class GyreModel:
         >>> env = GyreEnv(batch_size=[3], seed=0)
         >>> model = planning_model(env)
         >>> td = env.reset()
-        >>> p, reward, terminated = model.step(env.state, 0, torch.zeros(3, 2), td["params"])
-        >>> p.shape, reward.shape
+        >>> out = model.transition(env.state, 0, torch.zeros(3, 2), td["params"])
+        >>> out.next_state.shape, out.reward.shape
         (torch.Size([3, 2]), torch.Size([3]))
     """
 
-    eps: float
-    dt: float
-    speed: float
-    alpha: float
-    goal_tolerance: float
-    max_steps: int
-    low: torch.Tensor
-    high: torch.Tensor
-    action_dim: int = 2
+    env: GyreEnv
 
     # The MPC defaults (keywords of hyperrl.control.PlannerSettings), chosen by measurement (README of
     # docs/results/cpu-quick/optimal-control). Cross-entropy sampling: 1024 smooth candidate plans of 150
@@ -77,25 +134,6 @@ class GyreModel:
     # The full-episode open loop is worth running here (python -m hyperrl.control --open-loop auto).
     open_loop_by_default: ClassVar[bool] = True
 
-    @classmethod
-    def from_env(cls, env: GyreEnv) -> GyreModel:
-        return cls(env.eps, env.dt, env.speed, env.alpha, env.goal_tolerance, env.max_steps, env._low, env._high)
-
-    def step(
-        self, state: torch.Tensor, k: int, action: torch.Tensor, params: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``(next_state, reward, terminated)`` of control step ``k`` (time ``k dt``), as in ``GyreEnv._step``."""
-        target, A, omega = params[..., :2], params[..., 2], params[..., 3]
-        state_cost = torch.sum((state - target) ** 2, dim=-1)
-        action_cost = self.alpha * torch.sum(action**2, dim=-1)
-        # The time exactly as the env computes it (float32 step count times dt): the flow mixes, so even a
-        # last-bit difference in t would make the model's trajectories drift from the env's.
-        t = torch.tensor(float(k), dtype=state.dtype, device=state.device) * self.dt
-        p_next = gyre_step(state, t, self.speed * action, A, self.eps, omega, self.dt)
-        p_next = torch.minimum(torch.maximum(p_next, self.low), self.high)
-        terminated = torch.sum((p_next - target) ** 2, dim=-1) < self.goal_tolerance
-        return p_next, -(state_cost + action_cost), terminated
-
     def soft_alive(self, state: torch.Tensor, params: torch.Tensor, temperature: float) -> torch.Tensor:
         """A smooth stand-in for "not yet at the goal": ``sigmoid((d^2 - tol) / temperature)``.
 
@@ -103,39 +141,37 @@ class GyreModel:
         everywhere; the sigmoid lets a gradient planner see that entering the goal disc ends the costs.
         """
         d2 = torch.sum((state - params[..., :2]) ** 2, dim=-1)
-        return torch.sigmoid((d2 - self.goal_tolerance) / temperature)
+        return torch.sigmoid((d2 - self.env.goal_tolerance) / temperature)
 
-    def cost_to_go(self, state: torch.Tensor, k: int, params: torch.Tensor) -> torch.Tensor:
-        """A rough estimate of the cost left after a plan ends at step ``k``: a straight run to the target.
+    def cost_to_go(self, state: torch.Tensor, step_count: int, params: torch.Tensor) -> torch.Tensor:
+        """A rough estimate of the cost left after a plan ends at step ``step_count``: a straight run to the target.
 
         At distance ``d`` a particle moving at the control speed ``s = speed dt`` per step needs
         ``n = d / s`` steps (fewer if the episode ends first) and pays ``sum_j (d - j s)^2 + alpha`` on
         the way. The flow is ignored: this only tells a finite-horizon planner that ending far from the
         target costs more than the horizon shows.
         """
-        remaining = max(self.max_steps - k, 0)
+        remaining = max(self.max_steps - step_count, 0)
         d = torch.sqrt(torch.sum((state - params[..., :2]) ** 2, dim=-1))
-        s = self.speed * self.dt
+        s = self.env.speed * self.env.dt
         n = torch.clamp(d / s, max=float(remaining))
         # sum_{j=0}^{n-1} (d - j s)^2 in closed form, with n continuous.
         path = n * d**2 - d * s * n * (n - 1) + s**2 * (n - 1) * n * (2 * n - 1) / 6
-        return torch.clamp(path, min=0.0) + self.alpha * n
+        return torch.clamp(path, min=0.0) + self.env.alpha * n
 
 
-@dataclass
-class KSModel:
-    """The controlled KS equation of :class:`~hyperrl.envs.KSEnv` as a function of tensors.
+@dataclass(eq=False)
+class KSModel(TransitionModel):
+    """Planning the controlled KS equation of :class:`~hyperrl.envs.KSEnv`: gradient MPC through the solver.
 
-    State: the full grid state ``(..., n_points)``; params ``[y_ref, nu]``. The solver is the env's own
-    :class:`~hyperrl.dynamics.KSSolver` (same dtype, same coefficients).
+    State: the full grid state ``(..., n_points)``; params ``[y_ref, nu]``.
 
     Example:
         >>> import torch
         >>> from hyperrl.envs import KSEnv
         >>> env = KSEnv(batch_size=[2], seed=0, burn_in=1.0)
         >>> td = env.reset()
-        >>> y, reward, terminated = planning_model(env).step(env.state, 0, torch.zeros(2, 8), td["params"])
-        >>> y.shape
+        >>> planning_model(env).transition(env.state, 0, torch.zeros(2, 8), td["params"]).next_state.shape
         torch.Size([2, 64])
     """
 
@@ -150,57 +186,35 @@ class KSModel:
     # On KS the full-episode open loop is hopeless (README of docs/results/cpu-quick/optimal-control).
     open_loop_by_default: ClassVar[bool] = False
 
-    @classmethod
-    def from_env(cls, env: KSEnv) -> KSModel:
-        return cls(env)
-
-    @property
-    def action_dim(self) -> int:
-        return self.env.action_dim
-
-    @property
-    def max_steps(self) -> int:
-        return self.env.max_steps
-
-    def step(
-        self, state: torch.Tensor, k: int, action: torch.Tensor, params: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``(next_state, reward, terminated)`` of one control step, as in ``KSEnv._step``."""
-        y_ref, nu = params[..., 0], params[..., 1]
-        state_cost = torch.mean((state - y_ref[..., None]) ** 2, dim=-1)
-        action_cost = self.env.alpha * torch.mean(action**2, dim=-1)
-        y_next = self.env.solver.advance(state, action, nu, self.env.frame_skip)
-        return y_next, -(state_cost + action_cost), torch.zeros_like(state_cost, dtype=torch.bool)
-
-    def soft_alive(self, state: torch.Tensor, params: torch.Tensor, temperature: float) -> torch.Tensor:
-        return torch.ones(state.shape[:-1], dtype=state.dtype, device=state.device)
-
-    def cost_to_go(self, state: torch.Tensor, k: int, params: torch.Tensor) -> torch.Tensor:
+    def cost_to_go(self, state: torch.Tensor, step_count: int, params: torch.Tensor) -> torch.Tensor:
         """The state cost of the last state, held for the rest of the episode (a deviation of the mean persists)."""
-        remaining = max(self.max_steps - k, 0)
+        remaining = max(self.max_steps - step_count, 0)
         return remaining * torch.mean((state - params[..., :1]) ** 2, dim=-1)
 
 
-PlanningModel = GyreModel | KSModel
+PlanningModel = TransitionModel
 
 
-def planning_model_class(env_cls: type[ParametricEnv]) -> type:
-    """The planning model class an env class names (its ``planning_model`` import path).
+def planning_model_class(env_cls: type[ParametricEnv]) -> type[TransitionModel]:
+    """The planning model class of an env class: the one it names (``planning_model``), else the generic one.
 
-    Raises ``ValueError`` ``<system> has no planning model`` for a class that names none.
+    Raises ``ValueError`` ``<system> has no transition to plan through`` for a class without a
+    :meth:`~hyperrl.envs.ParametricEnv.transition`.
 
     Example:
         >>> from hyperrl.envs import KSEnv
         >>> planning_model_class(KSEnv).__name__
         'KSModel'
     """
+    if not env_cls.has_transition():
+        raise ValueError(f"{system_label(env_cls)} has no transition to plan through")
     if env_cls.planning_model is None:
-        raise ValueError(f"{system_label(env_cls)} has no planning model")
+        return TransitionModel
     return import_object(env_cls.planning_model)
 
 
-def planning_model(env: ParametricEnv) -> PlanningModel:
-    """The planning model of ``env``: the class its system names, built by ``from_env(env)``."""
+def planning_model(env: ParametricEnv) -> TransitionModel:
+    """The planning model of ``env``: the class of :func:`planning_model_class`, built by ``from_env(env)``."""
     return planning_model_class(type(env)).from_env(env)
 
 
@@ -219,9 +233,10 @@ def horizon_return(
 
     ``state`` and ``params`` broadcast against ``actions[..., 0, :]``. Rewards after the episode's last step
     (``k >= max_steps``) do not count. With ``soft_termination=None`` the goal termination is exact (a
-    terminated plan collects no further reward, as in the env); with a temperature it is the smooth
-    :meth:`GyreModel.soft_alive`, for gradients. ``terminal_weight`` times the model's ``cost_to_go`` of the
-    last state is subtracted from plans that are still running when the horizon ends. ``gradient_window``
+    terminated plan collects no further reward, as in the env); with a temperature it is the model's smooth
+    ``soft_alive`` (:meth:`GyreModel.soft_alive`), for gradients. ``terminal_weight`` times the model's
+    ``cost_to_go`` of the last state is subtracted from plans that are still running when the horizon ends.
+    ``gradient_window``
     truncates backpropagation through time: the state is detached every ``gradient_window`` steps, so an
     action's gradient sees the costs of its own window only (the value is unchanged). On a chaotic system
     this bounds the growth of the gradient with the horizon.
@@ -243,10 +258,11 @@ def horizon_return(
     for j in range(steps):
         if gradient_window and j and j % gradient_window == 0:
             state = state.detach()
-        state, reward, terminated = model.step(state, k0 + j, actions[..., j, :], params)
-        total = total + alive * reward
+        out = model.transition(state, k0 + j, actions[..., j, :], params)
+        state = out.next_state
+        total = total + alive * out.reward
         if soft_termination is None:
-            alive = alive * (~terminated).to(alive.dtype)
+            alive = alive * (~out.terminated).to(alive.dtype)
         else:
             alive = alive * model.soft_alive(state, params, soft_termination)
     if terminal_weight:

@@ -1,5 +1,9 @@
 """Trajectory optimisers over a planning model: batched Adam through autograd, and the cross-entropy method.
 
+Both see the system only through its pure transition (:func:`~hyperrl.control.models.horizon_return` steps
+``model.transition``, the env's own :meth:`~hyperrl.envs.ParametricEnv.transition`), so they plan for any
+system that has one.
+
 Every function here plans for a batch of ``B`` independent instances at once: the objective is the sum
 of their returns, so each instance's actions get exactly the gradient of its own return, and Adam's
 per-coordinate updates keep the instances independent. Plans live in action space ``[-1, 1]``;
@@ -185,7 +189,7 @@ def pursuit_plan(
         # Full speed when farther than 0.2 per axis, proportional inside: no chattering at the target.
         action = torch.clamp(5.0 * direction, -1.0, 1.0)
         actions.append(action)
-        state, _, _ = model.step(state, k0 + j, action, params)
+        state = model.transition(state, k0 + j, action, params).next_state
     return torch.stack(actions, dim=-2)
 
 

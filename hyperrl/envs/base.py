@@ -1,8 +1,20 @@
-"""Shared machinery of the batched, parametric TorchRL environments: specs, seeding, partial resets."""
+"""Shared machinery of the batched, parametric TorchRL environments: specs, seeding, partial resets, transitions.
+
+A system's physics is written once, as its pure :meth:`ParametricEnv.transition`: ``(state, step_count, action,
+params) -> Transition(next_state, reward, state_cost, action_cost, terminated)`` on plain tensors. The env's own
+``_step`` calls it on its stored state; the planners of :mod:`hyperrl.control`, system identification and any
+learner that differentiates through the physics call it on states of their own. The names are those of the
+env's TensorDict keys (``"state"`` as ``reset`` takes it, ``"step_count"`` as TorchRL's ``StepCounter`` writes
+it, ``"action"``, ``"params"``, and the ``"reward"``, ``"state_cost"``, ``"action_cost"`` and ``"terminated"`` a
+step writes), so a transition is what a stateless TorchRL env's step would be. It takes tensors rather than a
+TensorDict because its callers broadcast: a planner evaluates ``(instances, candidates)`` plans from
+``(instances, 1)`` states and parameters in one call, tens of thousands of times per episode, and needs the
+autograd graph of every output.
+"""
 
 from __future__ import annotations
 
-from typing import ClassVar
+from typing import ClassVar, NamedTuple
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -11,7 +23,50 @@ from torchrl.envs import EnvBase
 
 from hyperrl.dynamics._checks import check_range, check_seed, resolve_device
 
-__all__ = ["ParametricEnv"]
+__all__ = ["ParametricEnv", "Transition"]
+
+
+class Transition(NamedTuple):
+    """One control step of a system from given tensors: what :meth:`ParametricEnv.transition` returns.
+
+    ``next_state`` is ``(*lead, state_dim)``; ``reward``, ``state_cost``, ``action_cost`` and the boolean
+    ``terminated`` are ``(*lead,)``, where ``lead`` is the broadcast of the leading dimensions of the state,
+    the step count, the action and the parameters. ``reward = -(state_cost + action_cost)``, as a step of the
+    env writes them. Build one with :meth:`of`.
+    """
+
+    next_state: torch.Tensor
+    reward: torch.Tensor
+    state_cost: torch.Tensor
+    action_cost: torch.Tensor
+    terminated: torch.Tensor
+
+    @classmethod
+    def of(
+        cls,
+        next_state: torch.Tensor,
+        state_cost: torch.Tensor,
+        action_cost: torch.Tensor,
+        terminated: torch.Tensor | None = None,
+    ) -> Transition:
+        """The transition to ``next_state`` at these costs; ``terminated=None``: a system that never terminates.
+
+        The costs and ``terminated`` may lack dimensions the next state has (a cost of the state alone does
+        not vary over candidate actions): they are expanded to ``next_state.shape[:-1]`` (views, no copies).
+
+        Example:
+            >>> import torch
+            >>> out = Transition.of(torch.zeros(4, 3, 2), torch.ones(4, 1), torch.full((4, 3), 0.5))
+            >>> out.reward.shape, out.reward[0, 0].item(), out.terminated.any().item()
+            (torch.Size([4, 3]), -1.5, False)
+        """
+        lead = next_state.shape[:-1]
+        reward = -(state_cost + action_cost)
+        if terminated is None:
+            terminated = torch.zeros(lead, dtype=torch.bool, device=next_state.device)
+        return cls(
+            next_state, reward.expand(lead), state_cost.expand(lead), action_cost.expand(lead), terminated.expand(lead)
+        )
 
 
 class ParametricEnv(EnvBase):
@@ -22,8 +77,9 @@ class ParametricEnv(EnvBase):
     ``obs_dim``, ``params_dim``, ``action_dim``, ``state_dim``, ``param_names`` and ``max_steps``, takes each
     parameter's range as a keyword ``<name>_range``, and implements :meth:`_sample_params`,
     :meth:`_reset_rows`, :meth:`_observe`, :meth:`_shared_states` and :meth:`_step` (returning
-    :meth:`_pack_step`). The class attributes below tell the library the rest (map axes, physical
-    parameters, planning model).
+    :meth:`_pack_step`). A system whose physics can be written as a pure function also implements
+    :meth:`transition` and lets :meth:`_step` call it: planning (:mod:`hyperrl.control`) needs one. The class
+    attributes below tell the library the rest (map axes, physical parameters, planning model).
 
     TensorDict keys: ``"observation"`` (what the agent measures), ``"params"`` (mu), ``"action"``,
     ``"reward"``, ``"done"``/``"terminated"``/``"truncated"``, and the two parts of the reward,
@@ -46,7 +102,9 @@ class ParametricEnv(EnvBase):
     map_episodes_per_cell: ClassVar[int] = 16
     #: The names in ``param_names`` that are physical (to be estimated), as opposed to task choices such as a target.
     physical_params: tuple[str, ...] = ()
-    #: Import path of the planning model of :mod:`hyperrl.control` (a class with ``from_env(env)``); ``None``: none.
+    #: Import path of the planning model of :mod:`hyperrl.control` (a subclass of
+    #: :class:`hyperrl.control.models.TransitionModel`: the planner's settings and helpers for this system);
+    #: ``None``: the generic one, for a system with a :meth:`transition`.
     planning_model: ClassVar[str | None] = None
     #: Import path of the system-identification problem of :mod:`hyperrl.estimation` (a class built as
     #: ``cls(env)``, with ``start_quantiles``, ``initial_extra`` and ``loss``); ``None``: no ``sysid``.
@@ -198,10 +256,12 @@ class ParametricEnv(EnvBase):
         truncated: torch.Tensor,
     ) -> TensorDictBase:
         bs = self.batch_size
-        terminated = terminated.reshape(*bs, 1)
+        # contiguous(): a transition may hand over expanded views (Transition.of), which a TensorDict entry that
+        # is later written into in place must not be; for the usual full tensors it is a no-op.
+        terminated = terminated.reshape(*bs, 1).contiguous()
         truncated = truncated.reshape(*bs, 1) & ~terminated
-        state_cost = state_cost.reshape(*bs, 1)
-        action_cost = action_cost.reshape(*bs, 1)
+        state_cost = state_cost.reshape(*bs, 1).contiguous()
+        action_cost = action_cost.reshape(*bs, 1).contiguous()
         return TensorDict(
             {
                 "observation": self._observe(),
@@ -216,6 +276,37 @@ class ParametricEnv(EnvBase):
             batch_size=bs,
             device=self.device,
         )
+
+    # ------------------------------------------------------------------ the pure transition
+    def transition(
+        self,
+        state: torch.Tensor,
+        step_count: torch.Tensor | int,
+        action: torch.Tensor,
+        params: torch.Tensor,
+    ) -> Transition:
+        """One control step from ``state`` at step ``step_count`` with ``action`` under ``params``: a pure function.
+
+        ``state`` ``(*lead, state_dim)``, ``step_count`` (the steps taken so far in the episode: an ``int`` or
+        a tensor ``(*lead,)``), ``action`` ``(*lead, action_dim)`` inside ``[-1, 1]`` (the env clips before it
+        calls this; other callers keep their actions in the box) and ``params`` ``(*lead, params_dim)``
+        broadcast against each other. Nothing of the env changes, the result is differentiable in every
+        input, and :meth:`_step` gives bit for bit the same next state, costs and termination as this does
+        on the env's own state. A system without a transition raises ``NotImplementedError``
+        (:meth:`has_transition` says which).
+        """
+        raise NotImplementedError(f"{type(self).__name__} has no transition")
+
+    @classmethod
+    def has_transition(cls) -> bool:
+        """Whether the class implements :meth:`transition`.
+
+        Example:
+            >>> from hyperrl.envs import GyreEnv
+            >>> GyreEnv.has_transition(), ParametricEnv.has_transition()
+            (True, False)
+        """
+        return cls.transition is not ParametricEnv.transition
 
     # ------------------------------------------------------------------ common random numbers
     @torch.no_grad()

@@ -8,7 +8,7 @@ import torch
 from tensordict import TensorDictBase
 
 from hyperrl.dynamics import DOMAIN, gyre_step
-from hyperrl.envs.base import ParametricEnv
+from hyperrl.envs.base import ParametricEnv, Transition
 
 __all__ = ["GyreEnv"]
 
@@ -140,15 +140,38 @@ class GyreEnv(ParametricEnv):
         frac = (self._step_count.to(self.dtype) / self.max_steps)[:, None]
         return torch.cat((self._p, frac), dim=-1).reshape(*self.batch_size, self.obs_dim)
 
-    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = self._action(tensordict)
-        target, A, omega = self._params[:, :2], self._params[:, 2], self._params[:, 3]
-        state_cost = torch.sum((self._p - target) ** 2, dim=-1)
+    def transition(
+        self, state: torch.Tensor, step_count: torch.Tensor | int, action: torch.Tensor, params: torch.Tensor
+    ) -> Transition:
+        """One RK4 step of the particle at the time ``step_count * dt``, clamped to the domain (the env's step).
+
+        The costs are those of the position before the step; the episode terminates when the new position is
+        within ``sqrt(goal_tolerance)`` of the target. Tensors of another float dtype than the env's are
+        computed in theirs (the constants are Python floats and the domain's bounds are exact).
+
+        Example:
+            >>> import torch
+            >>> from hyperrl.envs import GyreEnv
+            >>> env = GyreEnv(batch_size=[3], seed=0)
+            >>> td = env.reset()
+            >>> out = env.transition(env.state[:, None], 0, torch.zeros(3, 16, 2), td["params"][:, None])
+            >>> out.next_state.shape, out.reward.shape   # 16 candidate actions per instance
+            (torch.Size([3, 16, 2]), torch.Size([3, 16]))
+        """
+        target, A, omega = params[..., :2], params[..., 2], params[..., 3]
+        state_cost = torch.sum((state - target) ** 2, dim=-1)
         action_cost = self.alpha * torch.sum(action**2, dim=-1)
-        t = self._step_count.to(self.dtype) * self.dt
-        p_next = gyre_step(self._p, t, self.speed * action, A, self.eps, omega, self.dt)
-        self._p = torch.minimum(torch.maximum(p_next, self._low), self._high)
+        # The time as a float of the state's dtype times dt, whatever the caller's step type: the flow mixes,
+        # so even a last-bit difference in t makes trajectories drift apart.
+        t = torch.as_tensor(step_count, device=state.device).to(state.dtype) * self.dt
+        p_next = gyre_step(state, t, self.speed * action, A, self.eps, omega, self.dt)
+        p_next = torch.minimum(torch.maximum(p_next, self._low), self._high)
+        terminated = torch.sum((p_next - target) ** 2, dim=-1) < self.goal_tolerance
+        return Transition.of(p_next, state_cost, action_cost, terminated)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        out = self.transition(self._p, self._step_count, self._action(tensordict), self._params)
+        self._p = out.next_state
         self._step_count += 1
-        terminated = torch.sum((self._p - target) ** 2, dim=-1) < self.goal_tolerance
         truncated = self._step_count >= self.max_steps
-        return self._pack_step(state_cost, action_cost, terminated, truncated)
+        return self._pack_step(out.state_cost, out.action_cost, out.terminated, truncated)

@@ -9,7 +9,7 @@ import torch
 from tensordict import TensorDictBase
 
 from hyperrl.dynamics import KSSolver
-from hyperrl.envs.base import ParametricEnv
+from hyperrl.envs.base import ParametricEnv, Transition
 
 __all__ = ["KSEnv"]
 
@@ -147,12 +147,33 @@ class KSEnv(ParametricEnv):
     def _observe(self) -> torch.Tensor:
         return self._y[:, self.sensor_index].reshape(*self.batch_size, self.obs_dim).clone()
 
-    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = self._action(tensordict)
-        y_ref, nu = self._params[:, 0], self._params[:, 1]
-        state_cost = torch.mean((self._y - y_ref[:, None]) ** 2, dim=-1)
+    def transition(
+        self, state: torch.Tensor, step_count: torch.Tensor | int, action: torch.Tensor, params: torch.Tensor
+    ) -> Transition:
+        """``frame_skip`` solver steps with the action held (the env's step); KS never terminates.
+
+        The costs are those of the state before the step. The solver computes in the env's dtype. The next
+        state is the solver's even where it is no longer finite: ending such an episode and keeping the last
+        finite state is the env's guard (:meth:`_step`), not physics, and a planner ranks such plans as lost.
+
+        Example:
+            >>> import torch
+            >>> from hyperrl.envs import KSEnv
+            >>> env = KSEnv(batch_size=[2], seed=0, burn_in=1.0)
+            >>> td = env.reset()
+            >>> out = env.transition(env.state, 0, torch.zeros(2, 8), td["params"])
+            >>> out.next_state.shape, out.terminated.tolist()
+            (torch.Size([2, 64]), [False, False])
+        """
+        y_ref, nu = params[..., 0], params[..., 1]
+        state_cost = torch.mean((state - y_ref[..., None]) ** 2, dim=-1)
         action_cost = self.alpha * torch.mean(action**2, dim=-1)
-        y_next = self.solver.advance(self._y, action, nu, self.frame_skip)
+        y_next = self.solver.advance(state, action, nu, self.frame_skip)
+        return Transition.of(y_next, state_cost, action_cost)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        out = self.transition(self._y, self._step_count, self._action(tensordict), self._params)
+        y_next = out.next_state
         # Also catch states so large that the next state cost would overflow: a NaN or inf anywhere (or
         # an overflowing square) makes the row's sum of squares non-finite.
         diverged = ~torch.isfinite((y_next * y_next).sum(dim=-1))
@@ -167,5 +188,4 @@ class KSEnv(ParametricEnv):
         self._y = y_next
         self._step_count += 1
         truncated = (self._step_count >= self.max_steps) | diverged
-        terminated = torch.zeros_like(truncated)
-        return self._pack_step(state_cost, action_cost, terminated, truncated)
+        return self._pack_step(out.state_cost, out.action_cost, out.terminated, truncated)

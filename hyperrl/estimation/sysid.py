@@ -1,17 +1,18 @@
-"""System identification by gradient through the differentiable physics of :mod:`hyperrl.dynamics`.
+"""System identification by gradient through the pure transition of the system (``ParametricEnv.transition``).
 
 The physical parameters of each window are fitted, batched over windows and over several starts (the loss
 has local minima: the gyre's ``omega`` enters through ``sin(omega t)``), by Adam on unbounded variables that
 a sigmoid maps to the training range widened by ``margin`` of its width on each side. The start with the
-lowest loss wins.
+lowest loss wins. The fit runs in float64, through the transition of a float64 env of the window's
+configuration: the same physics as the env's own step, without its float32 round-off.
 
 - Gyre: the observation is the particle's position and the step index, so each transition of the window is
-  a one-step prediction through :func:`~hyperrl.dynamics.gyre_step` (with the env's control velocity
-  ``speed * clamp(a)`` and clamping to the domain); the loss is the mean squared prediction error.
+  a one-step prediction through the gyre's transition (the env's control velocity and clamping to the
+  domain; the actions clipped as the env clips them); the loss is the mean squared prediction error.
 - KS: the 8 sensors do not determine the state, so the unobserved state at the window's start is fitted
-  jointly with ``nu`` (a 4D-Var problem through :meth:`~hyperrl.dynamics.KSSolver.advance`): the loss is the
-  mean squared misfit of the sensor readings over the window. It starts from the periodic linear
-  interpolation of the first readings.
+  jointly with ``nu`` (a 4D-Var problem through the KS transition, :meth:`~hyperrl.dynamics.KSSolver.advance`):
+  the loss is the mean squared misfit of the sensor readings over the window. It starts from the periodic
+  linear interpolation of the first readings.
 """
 
 from __future__ import annotations
@@ -22,11 +23,10 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 
-from hyperrl.dynamics import DOMAIN, KSSolver, gyre_step
-from hyperrl.envs import GyreEnv, KSEnv, ParametricEnv
+from hyperrl.envs import GyreEnv, KSEnv, ParametricEnv, make_env
 from hyperrl.envs.factory import import_object, system_label
 from hyperrl.estimation.base import Estimator
-from hyperrl.estimation.common import DEFAULT_MARGIN
+from hyperrl.estimation.common import DEFAULT_MARGIN, physical_index
 
 __all__ = ["SystemIdentification"]
 
@@ -71,7 +71,9 @@ class SystemIdentification(Estimator):
         self.starts, self.iterations, self.lr, self.margin = int(starts), int(iterations), float(lr), float(margin)
         width = self.ranges[:, 1] - self.ranges[:, 0]
         self.bounds = torch.stack((self.ranges[:, 0] - margin * width, self.ranges[:, 1] + margin * width), -1)
-        self.problem = identification_problem(self.env)
+        # The fit runs in float64: the window's env rebuilt with dtype=float64 (a keyword of every system).
+        float64_cfg = {**self.env_cfg, "dtype": torch.float64}
+        self.problem = identification_problem(make_env(float64_cfg, batch_size=1, seed=0))
 
     def _estimate_physical(self, td: TensorDictBase) -> torch.Tensor:
         observation = td["observation"].detach().to(torch.float64)
@@ -98,7 +100,7 @@ class SystemIdentification(Estimator):
 
 
 def identification_problem(env: ParametricEnv):
-    """The fitting problem ``env``'s class names (``identification_problem``), built on ``env``.
+    """The fitting problem ``env``'s class names (``identification_problem``), built on ``env`` (float64 for sysid).
 
     Raises ``ValueError`` ``<system> has no identification problem`` for a class that names none.
     """
@@ -108,15 +110,23 @@ def identification_problem(env: ParametricEnv):
     return import_object(path)(env)
 
 
+def full_params(env: ParametricEnv, physical: torch.Tensor) -> torch.Tensor:
+    """``(..., params_dim)``: ``physical`` ``(..., n_physical)`` in their places, the task entries 0.
+
+    The transitions fitted here do not depend on the task entries (a target, a reference value) for their
+    next state, only for the costs, which the fits do not use.
+    """
+    full = physical.new_zeros(*physical.shape[:-1], env.params_dim)
+    return full.index_copy(-1, physical_index(env).to(physical.device), physical)
+
+
 class GyrePathFit:
     """One-step prediction error of the observed path of a :class:`~hyperrl.envs.GyreEnv` window."""
 
     def __init__(self, env: GyreEnv) -> None:
-        self.eps, self.dt, self.speed, self.max_steps = env.eps, env.dt, env.speed, env.max_steps
+        self.env, self.max_steps = env, env.max_steps
         self.a_index = list(env.physical_params).index("A")
         self.omega_index = list(env.physical_params).index("omega")
-        self.low = torch.tensor([DOMAIN[0][0], DOMAIN[1][0]], dtype=torch.float64)
-        self.high = torch.tensor([DOMAIN[0][1], DOMAIN[1][1]], dtype=torch.float64)
 
     def start_quantiles(self, starts: int) -> torch.Tensor:
         """``[S, 2]``: where in the widened ranges the starts lie: A at the centre, omega spread evenly.
@@ -135,11 +145,8 @@ class GyrePathFit:
         """``[B, S]``: mean squared one-step prediction error of each start ``theta`` ``[B, S, 2]``."""
         position = observation[:, None, :-1, :2]  # (B, 1, T-1, 2)
         steps = torch.round(observation[:, None, :-1, 2] * self.max_steps)
-        control = self.speed * action[:, None, :-1]
-        A = theta[..., self.a_index, None]  # (B, S, 1)
-        omega = theta[..., self.omega_index, None]
-        predicted = gyre_step(position, steps * self.dt, control, A, self.eps, omega, self.dt)
-        predicted = torch.minimum(torch.maximum(predicted, self.low), self.high)
+        params = full_params(self.env, theta)[..., None, :]  # (B, S, 1, params_dim)
+        predicted = self.env.transition(position, steps, action[:, None, :-1], params).next_state
         return ((predicted - observation[:, None, 1:, :2]) ** 2).sum(-1).mean(-1)
 
 
@@ -147,12 +154,9 @@ class KSStateFit:
     """4D-Var of a :class:`~hyperrl.envs.KSEnv` window: the state at its start and ``nu``, from the sensors."""
 
     def __init__(self, env: KSEnv) -> None:
-        s = env.solver
-        self.solver = KSSolver(s.length, s.n_points, s.dt, s.n_actuators, s.actuator_width, dtype=torch.float64)
-        self.frame_skip = env.frame_skip
+        self.env = env
         self.sensor_index = env.sensor_index.cpu()
-        self.nu_index = list(env.physical_params).index("nu")
-        self.n_points = s.n_points
+        self.n_points = env.state_dim
 
     def start_quantiles(self, starts: int) -> torch.Tensor:
         """``[S, 1]``: nu spread evenly over its widened range."""
@@ -173,10 +177,10 @@ class KSStateFit:
 
     def loss(self, theta: torch.Tensor, state: torch.Tensor, observation: torch.Tensor, action: torch.Tensor):
         """``[B, S]``: mean squared misfit of the sensor readings over the window."""
-        nu = theta[..., self.nu_index]
+        params = full_params(self.env, theta)  # (B, S, params_dim)
         misfit = [((state[..., self.sensor_index] - observation[:, None, 0]) ** 2).mean(-1)]
         for k in range(observation.shape[1] - 1):
             a = action[:, None, k].expand(*state.shape[:2], -1)
-            state = self.solver.advance(state, a, nu, self.frame_skip)
+            state = self.env.transition(state, k, a, params).next_state
             misfit.append(((state[..., self.sensor_index] - observation[:, None, k + 1]) ** 2).mean(-1))
         return torch.stack(misfit, -1).mean(-1)
