@@ -24,6 +24,7 @@ from torchrl.envs.utils import check_env_specs
 
 from hyperrl.config_schema import check_env_config
 from hyperrl.envs import make_env, resolve_system
+from hyperrl.envs.gym_appliers import mujoco_warnings_logged
 from hyperrl.envs.gym_param import SEED_LIMIT, GymParamEnv
 from hyperrl.trainer import train
 
@@ -235,7 +236,8 @@ def test_mujoco_scales_change_the_simulated_physics():
     start = TensorDict({"params": mu, "state": torch.full((4, 1), 5.0)}, [4])
     actions = torch.rand(30, 1, 6, generator=torch.Generator().manual_seed(0)).expand(30, 4, 6) * 2 - 1  # per row
     observations = steps(env, env.reset(start), actions)
-    plain = gym.make("HalfCheetah-v5")
+    with mujoco_warnings_logged():  # not into MUJOCO_LOG.TXT of the working folder
+        plain = gym.make("HalfCheetah-v5")
     plain.reset(seed=5)
     reference = np.stack([plain.step(a[0].numpy())[0] for a in actions])
     np.testing.assert_allclose(observations[:, 0].numpy(), reference, rtol=1e-5, atol=1e-5)
@@ -281,7 +283,8 @@ def test_mujoco_joint_and_option_fields():
         "gravity": {"range": [0.5, 1.5], "scale": "model.opt.gravity[2]"},
     })  # fmt: skip
     env.reset(TensorDict({"params": torch.tensor([[2.0, 0.5]])}, [1]))
-    model, plain = env.instances[0].unwrapped.model, gym.make("HalfCheetah-v5").unwrapped.model
+    with mujoco_warnings_logged():
+        model, plain = env.instances[0].unwrapped.model, gym.make("HalfCheetah-v5").unwrapped.model
     dof = model.jnt_dofadr[model.joint("bthigh").id]
     assert model.dof_damping[dof] == pytest.approx(2 * plain.dof_damping[dof])
     assert model.opt.gravity[2] == pytest.approx(0.5 * plain.opt.gravity[2])

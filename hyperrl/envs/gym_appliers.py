@@ -228,7 +228,7 @@ def same_sign(default: float, low: float, high: float) -> bool:
 def _log_once(message: str) -> None:
     if message not in _LOGGED:
         _LOGGED.add(message)
-        log.warning("MuJoCo: %s", message)
+        log.info("MuJoCo: %s", message)
 
 
 @contextlib.contextmanager

@@ -81,7 +81,7 @@ __all__ = ["GymParameter", "GymParamEnv", "SEED_LIMIT"]
 
 log = logging.getLogger(__name__)
 
-# Reset seeds are drawn below 2**24 so that a float32 ``state`` holds them exactly.
+#: Reset seeds are drawn below this, ``2**24``, so that a float32 ``state`` holds them exactly.
 SEED_LIMIT = 2**24
 # Steps of the check at the corners of the parameter box (at construction): enough to hit a division by
 # zero or a diverging simulation, cheap beside building the instances.
