@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import contextlib
 import difflib
-import importlib.util
 import logging
 import math
 import re
@@ -33,7 +32,6 @@ import numpy as np
 __all__ = ["AttributeApplier", "MujocoScaleApplier", "SetterApplier", "mujoco_model", "mujoco_warnings_logged"]
 
 log = logging.getLogger(__name__)
-_HAS_MUJOCO = importlib.util.find_spec("mujoco") is not None
 _LOGGED: set[str] = set()
 
 # model.<field>[<index>][<index>]...: a field of the MjModel (``opt.gravity`` too), then rows and columns.
@@ -238,11 +236,11 @@ def mujoco_warnings_logged() -> Iterator[None]:
     MuJoCo's own handler prints every warning and appends it to ``MUJOCO_LOG.TXT`` in the working folder:
     a batch of a thousand HalfCheetah instances would print its compiler's deprecation notice a thousand times.
     """
-    if not _HAS_MUJOCO:
+    try:
+        import mujoco
+    except ImportError:  # not installed: gymnasium says so when it makes a MuJoCo env
         yield
         return
-    import mujoco
-
     previous = mujoco.get_mju_user_warning()
     mujoco.set_mju_user_warning(_log_once)
     try:
