@@ -138,6 +138,20 @@ def test_per_row_seeds_partial_resets_and_replays():
         env.reset(TensorDict({"params": params, "state": torch.full((4, 1), 0.5)}, [4]))
 
 
+def test_the_seed_alone_fixes_every_episode():
+    rollouts = []
+    for _ in range(2):
+        env = pendulum(batch=3, seed=3)
+        torch.manual_seed(0)  # the random actions' generator
+        rollouts.append(env.rollout(40, break_when_any_done=False))  # two episodes: a reset in the middle
+    first, second = rollouts
+    assert torch.equal(first["next", "observation"], second["next", "observation"])
+    assert torch.equal(first["params"], second["params"]) and not torch.equal(
+        first["params"][:, 0], first["params"][:, -1]
+    )
+    assert not torch.equal(first["params"], pendulum(batch=3, seed=4).reset()["params"])
+
+
 def test_shared_starts_give_every_cell_the_same_seeds():
     env = pendulum(batch=6)
     grid = torch.full((3, 2, 2), math.nan)
