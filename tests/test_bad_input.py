@@ -298,6 +298,8 @@ def _without_schemas(conf: Path, out: Path) -> Path:
     config.write_text("".join(line for line in config.read_text().splitlines(True) if "train_schema" not in line))
     for env_yaml in (out / "env").glob("*.yaml"):
         lines = env_yaml.read_text().splitlines(True)
+        if "defaults:\n" not in lines:  # system: gym names no schema; GymParamEnv checks its own keys
+            continue
         start = lines.index("defaults:\n")
         env_yaml.write_text("".join(lines[:start] + lines[start + 3 :]))
     return out
