@@ -7,7 +7,8 @@ This is the one place where policies are evaluated; the trainer, ``python -m hyp
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,12 +21,17 @@ from torchrl.envs import EnvBase, ExplorationType, Transform, TransformedEnv, se
 from hyperrl.envs import SYSTEMS, make_env, resolve_system
 from hyperrl.policy import load_policy
 
+# The random reference's own stream is its seed + this (the trainer's: the run's seed), apart from eval_seed's.
+RANDOM_ACTIONS_OFFSET = 20_000
+
 __all__ = [
     "episode_sums",
     "evaluate",
     "rollout_returns",
     "rollout_from",
     "eval_seed",
+    "seeded_random_actions",
+    "RANDOM_ACTIONS_OFFSET",
     "evaluate_run",
     "GridAxis",
     "DEFAULT_AXES",
@@ -105,6 +111,18 @@ def evaluate(env: EnvBase, policy, seed: int) -> dict[str, torch.Tensor]:
 
 
 # ---------------------------------------------------------------------------- a finished run
+@contextmanager
+def seeded_random_actions(seed: int, device: torch.device | str = "cpu") -> Iterator[None]:
+    """Uniform random actions (``policy=None``) drawn from torch's global generator seeded from ``seed``.
+
+    A fresh process seeds that generator at random (torch 2.13), so an unseeded random reference would differ
+    from one process to the next. Its own stream: the caller's generator state is put back afterwards.
+    """
+    with torch.random.fork_rng(devices=[device] if torch.device(device).type == "cuda" else []):
+        torch.manual_seed(int(seed) + RANDOM_ACTIONS_OFFSET)
+        yield
+
+
 def eval_seed(seed: int) -> int:
     """The evaluation env's own seed stream for training seed ``seed`` (re-seeded before every evaluation)."""
     return int(seed) + 10_000
@@ -251,7 +269,8 @@ def evaluate_grid(
     params = torch.full((n_cells, episodes_per_cell, env.params_dim), math.nan, dtype=torch.float64)
     params[..., names.index(name_1)] = mesh_1.reshape(-1, 1)
     params[..., names.index(name_2)] = mesh_2.reshape(-1, 1)
-    result = rollout_returns(rollout_from(env, policy, env.shared_starts(params).reshape(-1)))
+    with seeded_random_actions(seed, device) if policy is None else nullcontext():
+        result = rollout_returns(rollout_from(env, policy, env.shared_starts(params).reshape(-1)))
     returns = result["return"].double().reshape(*shape, episodes_per_cell)
     return TensorDict(
         {

@@ -39,7 +39,7 @@ from hyperrl.dynamics._checks import check_seed, resolve_device
 from hyperrl.envs import SYSTEMS, ParametricEnv
 from hyperrl.envs import make_env as _make_env
 from hyperrl.estimation import make_params_transform, parse_params_source
-from hyperrl.evaluation import episode_sums, eval_seed, evaluate
+from hyperrl.evaluation import episode_sums, eval_seed, evaluate, seeded_random_actions
 from hyperrl.loggers import WANDB_MODES, ProgressBar, WandbRun, check_wandb_mode
 from hyperrl.nets.precision import check_precision, precision_scope
 from hyperrl.persistence import (
@@ -474,8 +474,7 @@ def random_policy_return(run: Run, eval_env: ParametricEnv) -> float:
 
     Its own RNG stream: the same reference for every agent, and no effect on training.
     """
-    with torch.random.fork_rng(devices=[run.device] if run.device.type == "cuda" else []):
-        torch.manual_seed(run.seed + 20_000)
+    with seeded_random_actions(run.seed, run.device):
         return float(evaluate(eval_env, None, run.eval_seed)["return"].mean())
 
 

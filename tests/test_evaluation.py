@@ -90,6 +90,17 @@ def test_policy_file_of_another_format_is_refused(tmp_path, trained):
         load_policy(tmp_path / "actor.pt")
 
 
+def test_the_random_reference_of_a_map_is_the_same_in_every_process():
+    """Random actions come from a stream of the map's seed, not from torch's generator (random per process)."""
+    runs = []
+    for global_seed in (1, 2):
+        torch.manual_seed(global_seed)
+        before = torch.get_rng_state()
+        runs.append(evaluate_grid(GYRE_CFG, None, _grid(2), 3, seed=7, max_steps=30)["returns"])
+        assert torch.equal(torch.get_rng_state(), before)  # the caller's stream is left as it was
+    torch.testing.assert_close(runs[0], runs[1], rtol=0, atol=0)
+
+
 def _grid(cells: int = 3):
     return {"A": torch.linspace(0.05, 0.6, cells), "omega": torch.linspace(0.3, 4.5, cells)}
 
