@@ -128,6 +128,19 @@ def _parameter(name: str, spec: GymParameter | Mapping[str, Any]) -> GymParamete
     return GymParameter(**dict(spec))
 
 
+def _import_callable(path: str, where: str, what: str = "") -> Callable[..., Any]:
+    """The callable a dotted import path names, or one-line ``ValueError``s prefixed with the config key."""
+    from hyperrl.envs.factory import import_object  # the factory imports the systems: import it late
+
+    try:
+        function = import_object(path)
+    except ValueError as err:
+        raise ValueError(f"{where}: {err}") from None
+    if not callable(function):
+        raise ValueError(f"{where}: {path!r} is not callable{what}")
+    return function
+
+
 class GymParamEnv(ParametricEnv):
     """A batch of gymnasium envs (``env_id``) whose parameters mu are drawn per episode: the module's doc says how.
 
@@ -211,15 +224,7 @@ class GymParamEnv(ParametricEnv):
     def _import_wrapper(wrapper: str | None) -> Callable[[gym.Env], gym.Env] | None:
         if wrapper is None:
             return None
-        from hyperrl.envs.factory import import_object  # the factory imports the systems: import it late
-
-        try:
-            function = import_object(wrapper)
-        except ValueError as err:
-            raise ValueError(f"env.wrapper: {err}") from None
-        if not callable(function):
-            raise ValueError(f"env.wrapper: {wrapper!r} is not callable (a gymnasium.Wrapper class)")
-        return function
+        return _import_callable(wrapper, "env.wrapper", " (a gymnasium.Wrapper class)")
 
     def _make_instance(self, max_steps: int | None) -> gym.Env:
         limit = {} if max_steps is None else {"max_episode_steps": max_steps}
@@ -257,8 +262,6 @@ class GymParamEnv(ParametricEnv):
 
     def _bind_appliers(self, env: gym.Env) -> None:
         """Build each parameter's applier, check it against ``env``, and check its range against its default."""
-        from hyperrl.envs.factory import import_object
-
         self._attributes: list[tuple[int, AttributeApplier]] = []
         self._scales: list[tuple[int, MujocoScaleApplier]] = []
         setters: dict[str, list[str]] = {}
@@ -285,12 +288,7 @@ class GymParamEnv(ParametricEnv):
                 )
         self._setters = []
         for path, names in setters.items():
-            try:
-                function = import_object(path)
-            except ValueError as err:
-                raise ValueError(f"env.parameters.{names[0]}.setter: {err}") from None
-            if not callable(function):
-                raise ValueError(f"env.parameters.{names[0]}.setter: {path!r} is not callable")
+            function = _import_callable(path, f"env.parameters.{names[0]}.setter")
             self._setters.append(SetterApplier(path, names, function))
         self._index = {name: i for i, name in enumerate(self.param_names)}
 
