@@ -7,8 +7,12 @@ Two families share one :class:`Agent` and one training loop:
 - SAC (``algorithm="sac"``): HypeRL-SAC and SAC, a ``TanhNormal`` policy that explores by sampling,
   ``SACLoss`` with automatic entropy tuning, the actor and the entropy coefficient updated every step.
 
+A third family learns through the physics instead of from a replay buffer: SHAC (``algorithm="shac"``,
+``shac`` and ``hyperl_shac``), whose deterministic actor is built here (:func:`build_actor`) and whose loss
+and loop live in :mod:`hyperrl.shac`.
+
 Each agent is one entry of :data:`AGENTS`. A new agent is a new entry (and, for Hydra, a yaml file
-in ``conf/agent/``); :func:`build_agent` does the wiring for all of them.
+in ``conf/agent/``); :func:`build_agent` does the wiring for the TD3 and SAC ones.
 """
 
 from __future__ import annotations
@@ -53,7 +57,7 @@ __all__ = [
     "ClampedGaussianNoise",
 ]
 
-ALGORITHMS = ("td3", "sac")
+ALGORITHMS = ("td3", "sac", "shac")
 
 
 @dataclass(frozen=True)
@@ -80,6 +84,14 @@ class AgentConfig:
     algorithm: str = "td3"
     alpha_init: float = 1.0  # SAC: initial entropy coefficient (TorchRL's and Haarnoja et al.'s)
     alpha_lr: float = 3e-4  # SAC: Adam learning rate of log(alpha); the target entropy is -dim(action)
+    # SHAC ("shac", hyperrl.shac): the actor learns through the system's differentiable transition.
+    window: int = 16  # h: steps differentiated through per actor step (docs/results/cpu-quick/shac/gradient-health)
+    rollout_envs: int = 64  # N: episodes rolled through the transition together
+    lmbda: float = 0.95  # TD(lambda) of the value critic's targets
+    value_arch: str = "mlp"  # the state-value critic: "mlp" or "hyper"
+    critic_iterations: int = 16  # passes over a window's transitions per critic fit
+    critic_minibatches: int = 4  # minibatches per pass
+    grad_clip: float = 1.0  # the actor gradient's largest L2 norm
 
     @classmethod
     def from_mapping(cls, base: AgentConfig, overrides: Mapping[str, Any] | None) -> AgentConfig:
@@ -106,7 +118,16 @@ class AgentConfig:
             agent.exploration_sigma must be a finite number >= 0 (a noise scale), got -1.0
         """
         if self.algorithm not in ALGORITHMS:
-            raise ValueError(f"agent.algorithm must be 'td3' or 'sac', got {self.algorithm!r}")
+            raise ValueError(f"agent.algorithm must be one of {list(ALGORITHMS)}, got {self.algorithm!r}")
+        if self.value_arch not in ("mlp", "hyper"):
+            raise ValueError(f"agent.value_arch must be 'mlp' or 'hyper', got {self.value_arch!r}")
+        for name in ("window", "rollout_envs", "critic_iterations", "critic_minibatches"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"agent.{name} must be an integer >= 1, got {getattr(self, name)}")
+        if not 0 <= self.lmbda <= 1:
+            raise ValueError(f"agent.lmbda must be in [0, 1], got {self.lmbda}")
+        if not (self.grad_clip > 0 and math.isfinite(self.grad_clip)):
+            raise ValueError(f"agent.grad_clip must be a finite number > 0, got {self.grad_clip}")
         if self.arch not in ("mlp", "hyper"):
             raise ValueError(f"agent.arch must be 'mlp' or 'hyper', got {self.arch!r}")
         if self.loss_function not in ("l2", "smooth_l1", "l1"):
@@ -149,6 +170,12 @@ AGENTS: dict[str, AgentConfig] = {
         algorithm="sac", arch="hyper", hidden=(256,), loss_function="smooth_l1", actor_lr=1e-4, policy_delay=1
     ),
     "sac": AgentConfig(algorithm="sac", policy_delay=1),
+    # SHAC (Xu et al. 2022) through the differentiable transition: a deterministic tanh actor (td3's MLP, or
+    # hyperl's hypernetwork actor of z = [observation, params]), a state-value critic fit to TD(lambda) targets.
+    "shac": AgentConfig(algorithm="shac", actor_lr=1e-3, critic_lr=1e-3, tau=0.2, policy_delay=1),
+    "hyperl_shac": AgentConfig(
+        algorithm="shac", arch="hyper", hidden=(256,), actor_lr=1e-3, critic_lr=1e-3, tau=0.2, policy_delay=1
+    ),
 }
 
 
@@ -503,6 +530,8 @@ def build_agent(
         raise ValueError(f"unknown agent {name!r}; choose one of {sorted(AGENTS)}")
     config = cfg if isinstance(cfg, AgentConfig) else AgentConfig.from_mapping(AGENTS[name], cfg)
     config.validate()
+    if config.algorithm == "shac":
+        raise ValueError(f"agent {name!r} learns through the physics: build it with hyperrl.shac.build_shac_agent")
     device = torch.device(device) if device is not None else env.device
     dims = env_dims(env)
     actor, critics = build_actor(config, *dims), _make_critics(config, *dims)

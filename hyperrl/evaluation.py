@@ -19,7 +19,9 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import EnvBase, ExplorationType, Transform, TransformedEnv, set_exploration_type
 
 from hyperrl.envs import SYSTEMS, make_env, resolve_system
+from hyperrl.persistence import NewEpisodes, Progress
 from hyperrl.policy import load_policy
+from hyperrl.protocol import Protocol
 
 # The random reference's own stream is its seed + this (the trainer's: the run's seed), apart from eval_seed's.
 RANDOM_ACTIONS_OFFSET = 20_000
@@ -121,6 +123,40 @@ def seeded_random_actions(seed: int, device: torch.device | str = "cpu") -> Iter
     with torch.random.fork_rng(devices=[device] if torch.device(device).type == "cuda" else []):
         torch.manual_seed(int(seed) + RANDOM_ACTIONS_OFFSET)
         yield
+
+
+def random_policy_return(eval_env: EnvBase, seed: int, device: torch.device | str = "cpu") -> float:
+    """The mean evaluation return of uniform random actions: the reference every agent of the env is compared to.
+
+    Its own RNG stream (:func:`seeded_random_actions`): the same reference for every agent of a training seed,
+    and no effect on training.
+    """
+    with seeded_random_actions(seed, device):
+        return float(evaluate(eval_env, None, eval_seed(seed))["return"].mean())
+
+
+def evaluate_when_due(
+    eval_env: EnvBase, actor: Any, seed: int, progress: Progress, protocol: Protocol, episodes: NewEpisodes
+) -> dict[str, float]:
+    """Evaluate ``actor`` when the new ``episodes`` cross a multiple of ``eval_every``, and after the last one.
+
+    Returns the evaluation's ``metrics.csv`` columns (empty when none was due) and records it in ``progress``.
+    Both training loops evaluate by this rule, on the evaluation env of seed :func:`eval_seed`.
+    """
+    every = protocol.eval_every
+    crossed = episodes.first // every < progress.episodes // every
+    final = progress.episodes >= protocol.total_episodes
+    if not episodes.count or not (crossed or final):
+        return {}
+    returns = evaluate(eval_env, actor, seed)
+    columns = {
+        "eval_return_mean": float(returns["return"].mean()),
+        "eval_return_std": float(returns["return"].std(unbiased=False)),
+    }
+    progress.evaluations.append(
+        {"episode": progress.episodes, **columns, "eval_state_cost": float(returns["state_cost"].mean())}
+    )
+    return columns
 
 
 def eval_seed(seed: int) -> int:

@@ -140,6 +140,51 @@ def load_checkpoint(path: Path, device: torch.device | str = "cpu") -> dict[str,
 
 
 # ---------------------------------------------------------------------------- metrics.csv
+@dataclass
+class NewEpisodes:
+    """The episodes one collection finished: ``(return, state_cost, action_cost)`` sums, lengths, and their place."""
+
+    sums: torch.Tensor  # (count, 3)
+    lengths: torch.Tensor  # (count,)
+    first: int  # episodes of the run before these
+    frames_before: int  # frames of the run before this collection
+
+    @property
+    def count(self) -> int:
+        return self.sums.shape[0]
+
+
+def episode_rows(
+    episodes: NewEpisodes,
+    losses: tuple[float | None, float | None],
+    evaluation: dict[str, float],
+    progress: Progress,
+) -> list[dict[str, Any]]:
+    """The ``metrics.csv`` rows of the new episodes; the evaluation goes on the last one."""
+    critic_loss, actor_loss = losses
+    frames_at_end = (episodes.frames_before + torch.cumsum(episodes.lengths, 0)).tolist()
+    rows = []
+    for i, ((ret, state_cost, action_cost), length) in enumerate(
+        zip(episodes.sums.tolist(), episodes.lengths.tolist(), strict=True)
+    ):
+        rows.append(
+            {
+                "episode": episodes.first + i + 1,
+                "frames": frames_at_end[i],
+                "return": ret,
+                "state_cost": state_cost,
+                "action_cost": action_cost,
+                "length": length,
+                "critic_loss": critic_loss,
+                "actor_loss": actor_loss,
+                "updates": progress.updates,
+                "seconds": round(progress.seconds, 3),
+                **(evaluation if i == episodes.count - 1 else {}),
+            }
+        )
+    return rows
+
+
 class MetricsCSV:
     """``metrics.csv``, one row per training episode, truncated on resume to what the checkpoint saw."""
 

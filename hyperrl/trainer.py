@@ -3,9 +3,9 @@
 Read :func:`train` top to bottom: it prepares the run (:func:`prepare_run`: every check, the resume
 decision), builds the pieces (:func:`build_envs_and_agent`, :func:`open_checkpoint`, :func:`build_pieces`,
 which restores a checkpoint's states), then repeats Algorithm 2's iteration: collect a batch of ``n_envs``
-episodes, :func:`store` it, :func:`update_phase`, :func:`evaluate_if_due`, log its :func:`episode_rows`,
-:func:`save_checkpoint`; last, it writes the summary. Each step is one function of this module; the one
-gradient update is :func:`_update`.
+episodes, :func:`store` it, :func:`update_phase`, :func:`~hyperrl.evaluation.evaluate_when_due`, log its
+:func:`~hyperrl.persistence.episode_rows`, :func:`save_checkpoint`; last, it writes the summary. Each step is
+one function; the one gradient update is :func:`_update`.
 
 What the steps use lives beside it, one module per job: the run's contract (:class:`~hyperrl.protocol.Protocol`,
 :class:`~hyperrl.protocol.ConfigError`) in :mod:`hyperrl.protocol`; the collector and the replay buffer in
@@ -33,13 +33,13 @@ from torchrl.collectors import Collector
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.envs import TransformedEnv
 
-from hyperrl.agents import AGENTS, Agent, Optimizers, build_agent, env_dims
+from hyperrl.agents import AGENTS, Agent, AgentConfig, Optimizers, build_agent, env_dims
 from hyperrl.collection import BUFFER_KEYS, make_collector, make_replay_buffer, reset_if_mid_episode
 from hyperrl.dynamics._checks import check_seed, resolve_device
 from hyperrl.envs import SYSTEMS, ParametricEnv
 from hyperrl.envs import make_env as _make_env
 from hyperrl.estimation import make_params_transform, parse_params_source
-from hyperrl.evaluation import episode_sums, eval_seed, evaluate, seeded_random_actions
+from hyperrl.evaluation import episode_sums, evaluate, evaluate_when_due, random_policy_return
 from hyperrl.loggers import WANDB_MODES, ProgressBar, WandbRun, check_wandb_mode
 from hyperrl.nets.precision import check_precision, precision_scope
 from hyperrl.persistence import (
@@ -50,9 +50,11 @@ from hyperrl.persistence import (
     METRICS,
     SUMMARY,
     MetricsCSV,
+    NewEpisodes,
     Progress,
     atomic_save,
     config_differences,
+    episode_rows,
     finished_summary,
     load_checkpoint,
     recorded_config,
@@ -65,7 +67,10 @@ from hyperrl.persistence import (
 )
 from hyperrl.policy import POLICY_FILE, policy_record, save_policy
 from hyperrl.protocol import ConfigError, Protocol
+from hyperrl.run import Run
 from hyperrl.runlock import FolderInUse, RunFolderLock, check_unlocked
+from hyperrl.shac import ShacAgent, build_shac_agent, check_differentiable
+from hyperrl.shac_training import train_through_physics
 
 __all__ = [
     "ConfigError",
@@ -98,35 +103,6 @@ _atomic_save, _same_run = atomic_save, same_run
 
 # ---------------------------------------------------------------------------- the run and its pieces
 @dataclass
-class Run:
-    """A checked run: its resolved config (what ``config.yaml`` and the checkpoint record) and what it implies."""
-
-    config: dict[str, Any]
-    run_dir: Path
-    device: torch.device
-    agent_name: str
-    agent_cfg: dict[str, Any]
-    protocol: Protocol
-    precision: str
-    seed: int
-    resume: bool
-    finished: dict[str, Any] | None = None  # resume=auto on a finished run: its summary, and nothing to do
-    overwrite: bool = False  # overwrite=true: the folder's old run is removed before this one starts
-
-    @property
-    def eval_seed(self) -> int:
-        return eval_seed(self.seed)
-
-    @property
-    def checkpoint_path(self) -> Path:
-        return self.run_dir / CHECKPOINT
-
-    @property
-    def reset_at_each_iter(self) -> bool:
-        return self.config["collector"]["reset_at_each_iter"]
-
-
-@dataclass
 class Pieces:
     """The TorchRL pieces of Algorithm 2, and the run's counters, files and loggers."""
 
@@ -140,20 +116,6 @@ class Pieces:
     metrics: MetricsCSV
     wandb: WandbRun
     bar: ProgressBar
-
-
-@dataclass
-class NewEpisodes:
-    """The episodes one collection finished: ``(return, state_cost, action_cost)`` sums, lengths, and their place."""
-
-    sums: torch.Tensor  # (count, 3)
-    lengths: torch.Tensor  # (count,)
-    first: int  # episodes of the run before these
-    frames_before: int  # frames of the run before this collection
-
-    @property
-    def count(self) -> int:
-        return self.sums.shape[0]
 
 
 # ---------------------------------------------------------------------------- Algorithm 2
@@ -178,6 +140,8 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path, check_only: 
     with hold_run_folder(run.run_dir):
         if run.overwrite:
             remove_run(run.run_dir)
+        if isinstance(agent, ShacAgent):  # learning through the physics: windows instead of a replay buffer
+            return train_through_physics(run, env, eval_env, agent, checkpoint)
         return _train(run, env, eval_env, agent, checkpoint)
 
 
@@ -195,7 +159,7 @@ def _train(
             iteration_start = time.perf_counter()
             episodes = store(run, pieces, data)
             losses = update_phase(run, pieces, episodes.count)
-            evaluation = evaluate_if_due(run, pieces, episodes)
+            evaluation = evaluate_when_due(eval_env, agent.actor, run.eval_seed, progress, protocol, episodes)
             progress.seconds = time.perf_counter() - start
             log_rows(pieces, episode_rows(episodes, losses, evaluation, progress))
             final = progress.episodes >= protocol.total_episodes
@@ -334,20 +298,33 @@ def make_env(
         raise ConfigError(str(err)) from None
 
 
-def build_envs_and_agent(run: Run) -> tuple[ParametricEnv, ParametricEnv, Agent]:
+def build_envs_and_agent(run: Run) -> tuple[ParametricEnv, ParametricEnv, Agent | ShacAgent]:
     """The seeded training env (``n_envs`` episodes at a time), the evaluation env and the agent, checked together.
 
-    Seeds torch first: the agent's initial weights follow from the run's seed.
+    Seeds torch first: the agent's initial weights follow from the run's seed. A SHAC agent rolls its own
+    ``rollout_envs`` episodes through the physics, on the true mu, and needs the system's transition.
     """
     protocol = run.protocol
     torch.manual_seed(run.seed)
     try:
+        agent_config = AgentConfig.from_mapping(AGENTS[run.agent_name], run.agent_cfg)
+        shac = agent_config.algorithm == "shac"
+        if shac and _two_stage(run):
+            source = run.config["params_source"]
+            raise ValueError(f"params_source={source}: shac trains on the true mu (params_source=true)")
         env, eval_env = (
             make_env(run.config["env"], batch_size=n, seed=seed, device=run.device, max_steps=protocol.max_steps)
-            for n, seed in ((protocol.n_envs, run.seed), (protocol.eval_episodes, run.eval_seed))
+            for n, seed in (
+                (agent_config.rollout_envs if shac else protocol.n_envs, run.seed),
+                (protocol.eval_episodes, run.eval_seed),
+            )
         )
-        agent = build_agent(run.agent_name, env, run.agent_cfg, device=run.device, precision=run.precision)
-        env, eval_env = with_params_source(run, env, eval_env)
+        if shac:
+            check_differentiable(env, run.config["env"].get("name") or run.config["env"].get("system"))
+            agent = build_shac_agent(run.agent_name, env, agent_config, device=run.device, precision=run.precision)
+        else:
+            agent = build_agent(run.agent_name, env, agent_config, device=run.device, precision=run.precision)
+            env, eval_env = with_params_source(run, env, eval_env)
     except ValueError as err:
         raise ConfigError(str(err)) from None
     protocol.validate(episode_steps=env.max_steps, policy_delay=int(agent.config.policy_delay))
@@ -425,7 +402,7 @@ def build_pieces(
     progress.wandb_id = wandb.id
     metrics = MetricsCSV(run.run_dir / METRICS, keep_rows=progress.rows if checkpoint else None)
     if progress.random_return is None:
-        progress.random_return = random_policy_return(run, eval_env)
+        progress.random_return = random_policy_return(eval_env, run.seed, run.device)
     if checkpoint is not None and not run.reset_at_each_iter:
         # The iteration after the checkpoint continues from the envs' last reset: replay it as the
         # collector's construction-time reset, from the env generator's state just before it.
@@ -467,15 +444,6 @@ def restore_rng(rng: dict[str, Any], env: ParametricEnv, device: torch.device, r
         torch.cuda.set_rng_state(rng["cuda"], device)
     if reset_at_each_iter:
         env.set_rng_state(rng["env"])
-
-
-def random_policy_return(run: Run, eval_env: ParametricEnv) -> float:
-    """The mean evaluation return of uniform random actions: the reference every agent of the env is compared to.
-
-    Its own RNG stream: the same reference for every agent, and no effect on training.
-    """
-    with seeded_random_actions(run.seed, run.device):
-        return float(evaluate(eval_env, None, run.eval_seed)["return"].mean())
 
 
 @contextmanager
@@ -555,58 +523,6 @@ def _update(
         _step(getattr(optimizers, term), loss)
     agent.target_updater.step()
     return critic_loss.detach(), policy_losses["actor"].detach()
-
-
-def evaluate_if_due(run: Run, pieces: Pieces, episodes: NewEpisodes) -> dict[str, float]:
-    """Evaluate the actor when these episodes cross a multiple of ``eval_every``, and after the last one.
-
-    Returns the evaluation's ``metrics.csv`` columns (empty when none was due) and records it in the progress.
-    """
-    progress, every = pieces.progress, run.protocol.eval_every
-    crossed = episodes.first // every < progress.episodes // every
-    final = progress.episodes >= run.protocol.total_episodes
-    if not episodes.count or not (crossed or final):
-        return {}
-    returns = evaluate(pieces.eval_env, pieces.agent.actor, run.eval_seed)
-    columns = {
-        "eval_return_mean": float(returns["return"].mean()),
-        "eval_return_std": float(returns["return"].std(unbiased=False)),
-    }
-    progress.evaluations.append(
-        {"episode": progress.episodes, **columns, "eval_state_cost": float(returns["state_cost"].mean())}
-    )
-    return columns
-
-
-def episode_rows(
-    episodes: NewEpisodes,
-    losses: tuple[float | None, float | None],
-    evaluation: dict[str, float],
-    progress: Progress,
-) -> list[dict[str, Any]]:
-    """The ``metrics.csv`` rows of the new episodes; the evaluation goes on the last one."""
-    critic_loss, actor_loss = losses
-    frames_at_end = (episodes.frames_before + torch.cumsum(episodes.lengths, 0)).tolist()
-    rows = []
-    for i, ((ret, state_cost, action_cost), length) in enumerate(
-        zip(episodes.sums.tolist(), episodes.lengths.tolist(), strict=True)
-    ):
-        rows.append(
-            {
-                "episode": episodes.first + i + 1,
-                "frames": frames_at_end[i],
-                "return": ret,
-                "state_cost": state_cost,
-                "action_cost": action_cost,
-                "length": length,
-                "critic_loss": critic_loss,
-                "actor_loss": actor_loss,
-                "updates": progress.updates,
-                "seconds": round(progress.seconds, 3),
-                **(evaluation if i == episodes.count - 1 else {}),
-            }
-        )
-    return rows
 
 
 def log_rows(pieces: Pieces, rows: list[dict[str, Any]]) -> None:

@@ -256,9 +256,13 @@ class ReactionDiffusionEnv(ParametricEnv):
         y0 = self._random_smooth_state(episodes).expand(cells, episodes, self.state_dim)
         return y0.reshape(cells * episodes, self.state_dim)
 
+    def observe(self, state: torch.Tensor, step_count: torch.Tensor | int, params: torch.Tensor) -> torch.Tensor:
+        """``[y, k / max_steps]``: the solution on the grid and the elapsed fraction of the episode."""
+        step = torch.as_tensor(step_count, device=state.device).to(state.dtype).expand(state.shape[:-1])
+        return torch.cat((state, (step / self.max_steps)[..., None]), dim=-1)
+
     def _observe(self) -> torch.Tensor:
-        elapsed = (self._step_count.to(self.dtype) / self.max_steps)[:, None]
-        return torch.cat((self._y, elapsed), dim=-1).reshape(*self.batch_size, self.obs_dim)
+        return self.observe(self._y, self._step_count, self._params).reshape(*self.batch_size, self.obs_dim)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         out = self.transition(self._y, self._step_count, self._action(tensordict), self._params)

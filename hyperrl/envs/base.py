@@ -297,6 +297,21 @@ class ParametricEnv(EnvBase):
         """
         raise NotImplementedError(f"{type(self).__name__} has no transition")
 
+    def observe(self, state: torch.Tensor, step_count: torch.Tensor | int, params: torch.Tensor) -> torch.Tensor:
+        """What the agent measures of ``state`` at step ``step_count`` under ``params``: a pure function.
+
+        ``(*lead, state_dim)`` states (with a ``step_count`` and ``params`` that broadcast against them) give
+        ``(*lead, obs_dim)`` observations, differentiable in the state: the env's ``"observation"`` is this of
+        its own state, bit for bit. A learner that differentiates through :meth:`transition` needs it
+        (:meth:`has_observe`); a system without one raises ``NotImplementedError``.
+        """
+        raise NotImplementedError(f"{type(self).__name__} has no pure observation function")
+
+    @classmethod
+    def has_observe(cls) -> bool:
+        """Whether the class implements :meth:`observe`."""
+        return cls.observe is not ParametricEnv.observe
+
     @classmethod
     def has_transition(cls) -> bool:
         """Whether the class implements :meth:`transition`.

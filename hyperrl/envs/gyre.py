@@ -136,9 +136,13 @@ class GyreEnv(ParametricEnv):
     def _shared_states(self, params: torch.Tensor, cells: int, episodes: int) -> torch.Tensor:
         return self._random_starts(episodes).expand(cells, episodes, 2).reshape(cells * episodes, 2)
 
+    def observe(self, state: torch.Tensor, step_count: torch.Tensor | int, params: torch.Tensor) -> torch.Tensor:
+        """``[x, y, k / max_steps]``: the position and the elapsed fraction of the episode."""
+        step = torch.as_tensor(step_count, device=state.device).to(state.dtype).expand(state.shape[:-1])
+        return torch.cat((state, (step / self.max_steps)[..., None]), dim=-1)
+
     def _observe(self) -> torch.Tensor:
-        frac = (self._step_count.to(self.dtype) / self.max_steps)[:, None]
-        return torch.cat((self._p, frac), dim=-1).reshape(*self.batch_size, self.obs_dim)
+        return self.observe(self._p, self._step_count, self._params).reshape(*self.batch_size, self.obs_dim)
 
     def transition(
         self, state: torch.Tensor, step_count: torch.Tensor | int, action: torch.Tensor, params: torch.Tensor

@@ -144,8 +144,12 @@ class KSEnv(ParametricEnv):
         y0 = self._random_smooth_state(episodes).expand(cells, episodes, self.state_dim)
         return self._burn_in(y0.reshape(cells * episodes, self.state_dim), params[:, 1])
 
+    def observe(self, state: torch.Tensor, step_count: torch.Tensor | int, params: torch.Tensor) -> torch.Tensor:
+        """The state at the ``n_sensors`` equally spaced sensors."""
+        return state[..., self.sensor_index]
+
     def _observe(self) -> torch.Tensor:
-        return self._y[:, self.sensor_index].reshape(*self.batch_size, self.obs_dim).clone()
+        return self.observe(self._y, self._step_count, self._params).reshape(*self.batch_size, self.obs_dim)
 
     def transition(
         self, state: torch.Tensor, step_count: torch.Tensor | int, action: torch.Tensor, params: torch.Tensor

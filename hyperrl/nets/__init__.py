@@ -1,7 +1,8 @@
 """Policy and value networks as ``TensorDictModule``s reading ``observation`` and ``params``.
 
-TD3 agents act with a deterministic actor (``-> action``); SAC agents with a ``TanhNormal`` policy over
-a Gaussian head (``-> loc, scale -> action``, :mod:`hyperrl.nets.stochastic`).
+TD3 and SHAC agents act with a deterministic actor (``-> action``); SAC agents with a ``TanhNormal`` policy
+over a Gaussian head (``-> loc, scale -> action``, :mod:`hyperrl.nets.stochastic`). TD3 and SAC critics are
+action values (``-> state_action_value``); SHAC's is a state value (``-> state_value``).
 """
 
 from __future__ import annotations
@@ -10,7 +11,15 @@ from collections.abc import Sequence
 
 from tensordict.nn import TensorDictModule
 
-from hyperrl.nets.hyper import HyperActor, HyperCritic, HyperEmbedding, HyperGaussianActor, HyperMainNet, ResBlock
+from hyperrl.nets.hyper import (
+    HyperActor,
+    HyperCritic,
+    HyperEmbedding,
+    HyperGaussianActor,
+    HyperMainNet,
+    HyperValue,
+    ResBlock,
+)
 from hyperrl.nets.mlp import MLPActor, MLPCritic, MLPGaussianActor
 from hyperrl.nets.stochastic import DeterministicPolicy, tanh_normal_actor
 
@@ -21,6 +30,7 @@ __all__ = [
     "HyperActor",
     "HyperGaussianActor",
     "HyperCritic",
+    "HyperValue",
     "MLPActor",
     "MLPGaussianActor",
     "MLPCritic",
@@ -28,9 +38,11 @@ __all__ = [
     "hyper_actor",
     "hyper_gaussian_actor",
     "hyper_critic",
+    "hyper_value",
     "mlp_actor",
     "mlp_gaussian_actor",
     "mlp_critic",
+    "mlp_value",
     "tanh_normal_actor",
 ]
 
@@ -69,3 +81,15 @@ def mlp_gaussian_actor(in_keys: Sequence[str], in_dim: int, action_dim: int, hid
 def mlp_critic(in_keys: Sequence[str], in_dim: int, hidden: Sequence[int]) -> TensorDictModule:
     """``TensorDictModule(MLPCritic)`` reading ``[*in_keys, "action"]``; ``in_dim`` includes the action."""
     return TensorDictModule(MLPCritic(in_dim, hidden), in_keys=[*in_keys, "action"], out_keys=["state_action_value"])
+
+
+def hyper_value(obs_dim: int, params_dim: int, **kwargs) -> TensorDictModule:
+    """``TensorDictModule(HyperValue)``: ``(observation, params) -> state_value``."""
+    return TensorDictModule(
+        HyperValue(obs_dim, params_dim, **kwargs), in_keys=list(CONTEXT_KEYS), out_keys=["state_value"]
+    )
+
+
+def mlp_value(in_keys: Sequence[str], in_dim: int, hidden: Sequence[int]) -> TensorDictModule:
+    """``TensorDictModule(MLPCritic)`` reading ``in_keys`` (no action): ``-> state_value``."""
+    return TensorDictModule(MLPCritic(in_dim, hidden), in_keys=list(in_keys), out_keys=["state_value"])

@@ -21,7 +21,15 @@ from torch import nn
 
 from hyperrl.nets.precision import PrecisionMixin
 
-__all__ = ["ResBlock", "HyperEmbedding", "HyperMainNet", "HyperActor", "HyperGaussianActor", "HyperCritic"]
+__all__ = [
+    "ResBlock",
+    "HyperEmbedding",
+    "HyperMainNet",
+    "HyperActor",
+    "HyperGaussianActor",
+    "HyperCritic",
+    "HyperValue",
+]
 
 PAPER_EMBEDDING = (256, 512, 1024)
 
@@ -196,3 +204,23 @@ class HyperCritic(HyperMainNet):
     def forward(self, observation: torch.Tensor, params: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         z = torch.cat((observation, params), dim=-1)
         return super().forward(z, torch.cat((z, action), dim=-1))
+
+
+class HyperValue(HyperMainNet):
+    """State value ``V(z)``: the main network of ``z``, with weights from a hypernetwork of ``z`` (SHAC's critic).
+
+    Example:
+        >>> import torch
+        >>> from hyperrl.nets import HyperValue
+        >>> value = HyperValue(obs_dim=3, params_dim=4, hidden=32, embedding=(32, 32, 32))
+        >>> value(torch.rand(5, 3), torch.rand(5, 4)).shape
+        torch.Size([5, 1])
+    """
+
+    def __init__(self, obs_dim: int, params_dim: int, **kwargs) -> None:
+        z = obs_dim + params_dim
+        super().__init__(z, z, 1, output_activation="linear", **kwargs)
+
+    def forward(self, observation: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
+        z = torch.cat((observation, params), dim=-1)
+        return super().forward(z, z)

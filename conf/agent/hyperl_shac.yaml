@@ -1,0 +1,21 @@
+# HypeRL-SHAC: hyperl's hypernetwork actor of z = [observation, params] (main net hidden 256), learned
+# through the differentiable transition as conf/agent/shac.yaml; value_arch picks the critic.
+name: hyperl_shac
+algorithm: shac
+arch: hyper
+use_params: true
+hidden: [256]
+embedding: [256, 512, 1024]
+blocks_per_stage: 2
+actor_lr: 1.0e-3
+critic_lr: 1.0e-3
+gamma: 0.99
+tau: 0.2
+policy_delay: 1
+window: 16
+rollout_envs: 64
+lmbda: 0.95
+value_arch: mlp
+critic_iterations: 16
+critic_minibatches: 4
+grad_clip: 1.0
