@@ -182,7 +182,7 @@ class SHACLoss(LossModule):
     @torch.no_grad()
     def value_targets(self, window: TensorDictBase) -> TensorDictBase:
         """The detached window with ``value_target`` (TD(lambda), target net), and its alive transitions only."""
-        data = window.detach().select("observation", "params", "alive", "next")
+        data = window.detach().select(*self.value_network.in_keys, "alive", "next")
         data = self.value_estimator(
             data, params=self.value_network_params.detach(), target_params=self.target_value_network_params
         )

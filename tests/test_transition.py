@@ -3,7 +3,8 @@
 Every system (the gyre, KS and the reaction–diffusion example) is stepped over whole episodes, with goal
 terminations, time limits, partial resets and the KS burn-in in between, and at every step the transition is
 called beside the env on copies of the env's state, step count, clipped action and parameters: next state,
-reward, costs and termination must be equal bit for bit (``torch.equal``).
+reward, costs and termination must be equal bit for bit (``torch.equal``), and so must the pure observation
+(``env.observe``) of the state before and after the step and the env's ``"observation"``.
 """
 
 from __future__ import annotations
@@ -58,9 +59,11 @@ def test_the_env_step_is_the_transition_bit_for_bit_over_whole_episodes(system, 
         state, count, params = env.state.reshape(n, -1).clone(), env._step_count.clone(), env._params.clone()
         # Beyond the box: the env clips, and the transition is handed the clipped action.
         action = 2.4 * torch.rand(*env.batch_size, env.action_dim, generator=generator, dtype=dtype) - 1.2
+        assert torch.equal(_flat(env, td["observation"]), env.observe(state, count, params))
         expected = env.transition(state, count, action.reshape(n, -1).clamp(-1.0, 1.0), params)
         td = env.step(td.set("action", action))
         out = td["next"]
+        assert torch.equal(_flat(env, out["observation"]), env.observe(expected.next_state, count + 1, params))
         assert torch.equal(env.state.reshape(n, -1), expected.next_state)
         assert torch.equal(_flat(env, out["reward"]).squeeze(-1), expected.reward)
         assert torch.equal(_flat(env, out["state_cost"]).squeeze(-1), expected.state_cost)
