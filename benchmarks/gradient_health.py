@@ -9,9 +9,7 @@ respect to the actor's parameters is what a SHAC actor step would follow. Per (s
 total L2 norm of that gradient, whether it is finite, the loss and the wall time; per (system, h) the median
 and 10th / 90th percentiles over the seeds, written to a CSV and plotted as log10 norm against log2 h.
 
-The observation is rebuilt here as a pure function of the state and step, exactly as each env's ``_observe``
-packs it (the envs expose no pure observation function): gyre ``[x, y, k / max_steps]``, KS the state at
-``sensor_index``, RD ``[y, k / max_steps]``.
+The observation is the env's pure ``env.observe(state, k, params)``, which its ``"observation"`` is, bit for bit.
 
     PYTHONPATH=examples/reaction_diffusion OMP_NUM_THREADS=1 python benchmarks/gradient_health.py
     PYTHONPATH=examples/reaction_diffusion python benchmarks/gradient_health.py --systems gyre_param \\
@@ -26,7 +24,7 @@ import argparse
 import csv
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +34,6 @@ from omegaconf import OmegaConf
 from tqdm import tqdm
 
 from hyperrl.envs import make_env
-from hyperrl.envs.base import ParametricEnv
 from hyperrl.nets import MLPActor
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -56,28 +53,11 @@ def load_env_cfg(system: str) -> dict[str, Any]:
     return cfg
 
 
-def observation_fn(env: ParametricEnv) -> Callable[[torch.Tensor, int], torch.Tensor]:
-    """A pure ``(state, k) -> observation``, built as the env's ``_observe`` packs its stored state."""
-    name = type(env).__name__
-    if name == "KSEnv":
-        index = env.sensor_index
-        return lambda state, k: state[..., index]
-    if name in ("GyreEnv", "ReactionDiffusionEnv"):
-        # Both append the elapsed fraction of the episode, k / max_steps, to the full state.
-        def with_time(state: torch.Tensor, k: int) -> torch.Tensor:
-            frac = torch.full((*state.shape[:-1], 1), k / env.max_steps, dtype=state.dtype, device=state.device)
-            return torch.cat((state, frac), dim=-1)
-
-        return with_time
-    raise ValueError(f"no observation function for {name}")
-
-
 def measure(system: str, h: int, seed: int, batch: int, hidden: Sequence[int]) -> dict[str, Any]:
     """One (system, h, seed): the actor's gradient norm of the h-step discounted loss through the physics."""
     env = make_env(load_env_cfg(system), batch_size=batch, seed=seed)
     td = env.reset()
     state, params = env.state.detach(), td["params"].detach()
-    observe = observation_fn(env)
     # Seed the global generator for the actor's initialisation: torch 2.13 seeds it randomly per process.
     torch.manual_seed(seed)
     actor = MLPActor(in_dim=env.obs_dim + env.params_dim, action_dim=env.action_dim, hidden=tuple(hidden))
@@ -86,7 +66,7 @@ def measure(system: str, h: int, seed: int, batch: int, hidden: Sequence[int]) -
     ret = torch.zeros(batch, dtype=state.dtype)
     for k in range(h):
         # The clip the env's step applies to an action; tanh keeps it inside already, but do as the env does.
-        action = actor(observe(state, k), params).clamp(-1.0, 1.0)
+        action = actor(env.observe(state, k, params), params).clamp(-1.0, 1.0)
         out = env.transition(state, k, action, params)
         # The reward of the step that terminates still counts; none after it (running product of 1 - done).
         ret = ret + (GAMMA**k) * alive * out.reward

@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# The gymnasium study (conf/study/gym.yaml, gym_cheetah.yaml), in stages:
+#   bash docs/results/cpu-quick/gym/run.sh [train|report|maps ...]   (default: all three, in this order)
+#   train   pendulum_param: hyperl, td3, td3_nomu, sac, hyperl_sac x seeds 0-4; cheetah_param (pip install -e
+#           '.[mujoco]'): hyperl, td3, td3_nomu x seeds 0-2. Resumable at run granularity.
+#   report  hyperrl.report's tables (P(hyperl > agent) with rliable intervals) and curves, per task
+#   maps    hyperrl.evaluate's generalization maps over both parameters, inside and outside the training range
+set -euo pipefail
+cd "$(dirname "$0")/../../../.."
+HERE=docs/results/cpu-quick/gym
+STAGES=${*:-train report maps}
+export OMP_NUM_THREADS=1
+for stage in $STAGES; do
+  case $stage in
+    train)
+      python train.py +study=gym -m
+      python train.py +study=gym_cheetah -m ;;
+    report)
+      for env in pendulum_param cheetah_param; do
+        python -m hyperrl.report $HERE/runs/$env --out $HERE/report/$env
+      done ;;
+    maps)
+      # m and l from 0.25 to 3 times their defaults (training: 0.5 to 2); torso mass 0.25-3, friction 0.25-2
+      python -m hyperrl.evaluate $HERE/runs/pendulum_param --out $HERE/maps/pendulum_param --cells 7 \
+        --episodes-per-cell 16 --axis-1 0.25 3.0 --axis-2 0.25 3.0 --no-rollouts
+      python -m hyperrl.evaluate $HERE/runs/cheetah_param --out $HERE/maps/cheetah_param --cells 5 \
+        --episodes-per-cell 8 --axis-1 0.25 3.0 --axis-2 0.25 2.0 --no-rollouts ;;
+    *) echo "error: unknown stage $stage (train, report, maps)" >&2; exit 2 ;;
+  esac
+done
