@@ -92,7 +92,8 @@ def test_a_row_stops_at_its_goal_and_the_gradient_reaches_the_actor_through_the_
     env = GyreEnv(batch_size=[6], seed=3, goal_tolerance=0.3, max_steps=40)  # a wide goal: some rows end early
     agent = build_shac_agent("shac", env, {"hidden": [8, 8]})
     td = env.reset()
-    window = rollout_window(env, agent.actor, WindowStart(env.state, torch.zeros(6, dtype=torch.long), td["params"]), 30)
+    start = WindowStart(env.state, torch.zeros(6, dtype=torch.long), td["params"])
+    window = rollout_window(env, agent.actor, start, 30)
     alive, done = window["alive"], window["next", "done"].squeeze(-1)
     assert done[alive].any() and not alive.all()
     first_end = done.int().argmax(1)
@@ -176,4 +177,5 @@ def test_train_py_prints_one_line_for_a_system_without_a_transition(tmp_path):
         cwd=ROOT, capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert done.returncode == 2
-    assert done.stderr.strip().splitlines() == ["error: pendulum_param has no differentiable transition; shac needs one"]
+    expected = "error: pendulum_param has no differentiable transition; shac needs one"
+    assert done.stderr.strip().splitlines() == [expected]

@@ -129,7 +129,8 @@ def mpc_gap_lines() -> list[str]:
     lines = ["| task | agent | seeds | return (mean ± std over seeds) | MPC | cost / MPC's (mean ± std) |",
              "|---|---|---:|---:|---:|---:|"]  # fmt: skip
     for env in ("gyre_param", "ks_param"):
-        ours_path, theirs_path = HERE / "optimal-control" / env / "oc_gap.csv", QUICK / "optimal-control" / env / "oc_gap.csv"
+        ours_path = HERE / "optimal-control" / env / "oc_gap.csv"
+        theirs_path = QUICK / "optimal-control" / env / "oc_gap.csv"
         if not ours_path.exists():
             lines.append(f"| {env} | (no {ours_path.relative_to(HERE)} yet) | | | | |")
             continue
