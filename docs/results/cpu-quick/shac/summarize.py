@@ -29,6 +29,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import NullFormatter  # noqa: E402
 
 from hyperrl.report.statistics import MIN_SEEDS, iqm_with_interval, probability_of_improvement  # noqa: E402
 
@@ -73,12 +74,13 @@ def plot_curves(env: str, runs: dict[str, list[dict]]) -> None:
             ax.plot(grid, np.median(ys, 0), color=COLORS[agent], label=f"{agent} ({len(seeds)})")
             ax.fill_between(grid, ys.min(0), ys.max(0), color=COLORS[agent], alpha=0.15)
             ax.set_xscale("log")
+            ax.xaxis.set_minor_formatter(NullFormatter())
             ax.set_xlabel(label)
     axes[0].set_ylabel("evaluation return (100 episodes)")
     if env == "ks_param":
         axes[0].set_ylim(-2000, 0)
     axes[0].legend(fontsize=8)
-    fig.suptitle(f"{env}: median over seeds, range shaded")
+    fig.suptitle(f"{env}: median over seeds, range shaded (seconds: each study on its own machine, final.md)")
     fig.tight_layout()
     fig.savefig(HERE / f"curves_{env}.png", dpi=110)
     plt.close(fig)
