@@ -106,6 +106,7 @@ def train_through_physics(
         while progress.episodes < protocol.total_episodes:
             window_start = time.perf_counter()
             window = rollout_window(env, agent.actor, pieces.rows.start, config.window)
+            progress.iteration += 1
             actor_loss = actor_step(agent, pieces.optimizers[0], window, progress)
             value_loss = fit_value(agent, pieces.optimizers[1], window)
             agent.target_updater.step()
@@ -190,7 +191,6 @@ def actor_step(
     loss.backward()
     params = [p for group in optimizer.param_groups for p in group["params"]]
     norm = torch.nn.utils.clip_grad_norm_(params, agent.config.grad_clip)
-    progress.iteration += 1
     if not (torch.isfinite(norm) and torch.isfinite(loss)):
         optimizer.zero_grad(set_to_none=True)
         return None
