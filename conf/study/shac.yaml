@@ -24,8 +24,9 @@ hydra:
     dir: docs/results/cpu-quick/shac/runs
     subdir: ${env.name}/${agent.name}/seed${seed}
   sweeper:
-    params:
+    params:  # run.sh gives each system's env, window and budget on the command line
       seed: 0,1,2,3,4
+      env: gyre_param
       agent: shac,hyperl_shac
   launcher:
     n_jobs: 1
