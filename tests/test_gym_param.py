@@ -43,7 +43,8 @@ TOY = {
     },
     "max_steps": 20,
 }
-AGENTS = sorted(p.stem for p in (ROOT / "conf/agent").glob("*.yaml"))
+# Every agent that learns from a replay buffer; SHAC needs a differentiable transition (tests/test_shac.py).
+AGENTS = sorted(p.stem for p in (ROOT / "conf/agent").glob("*.yaml") if "algorithm: shac" not in p.read_text())
 QUIET = ["protocol=smoke", "logger.wandb.mode=disabled", "logger.progress=false", "device=cpu"]
 SUBPROCESS_ENV = {
     **os.environ,

@@ -127,7 +127,7 @@ def test_actor_loss_matches_torchrl_q1(gyre):
     torch.testing.assert_close(ours, theirs)
 
 
-@pytest.mark.parametrize("name", sorted(AGENTS))
+@pytest.mark.parametrize("name", sorted(n for n, c in AGENTS.items() if c.algorithm != "shac"))  # SHAC: test_shac.py
 @pytest.mark.parametrize("env_cls", [GyreEnv, KSEnv])
 def test_every_agent_builds_acts_and_learns_one_step(name, env_cls):
     env = env_cls(batch_size=[4], seed=0, **({"burn_in": 1.0} if env_cls is KSEnv else {}))
