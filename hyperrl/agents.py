@@ -49,6 +49,7 @@ __all__ = [
     "Optimizers",
     "AGENTS",
     "ALGORITHMS",
+    "agent_config",
     "build_agent",
     "build_actor",
     "env_dims",
@@ -505,6 +506,18 @@ def env_dims(env: EnvBase) -> tuple[int, int, int]:
     )
 
 
+def agent_config(name: str, cfg: Mapping[str, Any] | AgentConfig | None = None) -> AgentConfig:
+    """The checked config of agent ``name`` (a key of :data:`AGENTS`), ``cfg`` overriding its defaults.
+
+    An unknown name or a config no agent can be built from is a one-line ``ValueError``.
+    """
+    if name not in AGENTS:
+        raise ValueError(f"unknown agent {name!r}; choose one of {sorted(AGENTS)}")
+    config = cfg if isinstance(cfg, AgentConfig) else AgentConfig.from_mapping(AGENTS[name], cfg)
+    config.validate()
+    return config
+
+
 def build_agent(
     name: str,
     env: EnvBase,
@@ -526,10 +539,7 @@ def build_agent(
         >>> td["action"].shape
         torch.Size([4, 2])
     """
-    if name not in AGENTS:
-        raise ValueError(f"unknown agent {name!r}; choose one of {sorted(AGENTS)}")
-    config = cfg if isinstance(cfg, AgentConfig) else AgentConfig.from_mapping(AGENTS[name], cfg)
-    config.validate()
+    config = agent_config(name, cfg)
     if config.algorithm == "shac":
         raise ValueError(f"agent {name!r} learns through the physics: build it with hyperrl.shac.build_shac_agent")
     device = torch.device(device) if device is not None else env.device

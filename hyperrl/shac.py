@@ -50,7 +50,7 @@ from tensordict.nn import TensorDictModule
 from torchrl.objectives import LossModule, SoftUpdate, ValueEstimators
 from torchrl.objectives.value import TDLambdaEstimator
 
-from hyperrl.agents import AGENTS, AgentConfig, build_actor, env_dims
+from hyperrl.agents import AgentConfig, agent_config, build_actor, env_dims
 from hyperrl.envs import ParametricEnv
 from hyperrl.nets import hyper_value, mlp_value
 from hyperrl.nets.precision import set_precision
@@ -233,10 +233,7 @@ def build_shac_agent(
     ``value_arch`` chooses the critic: ``"mlp"`` (``hidden`` widths over ``[observation, params]``) or
     ``"hyper"`` (hyperl's hypernetwork of ``z`` generating a two-layer main net of ``z``).
     """
-    if name not in AGENTS:
-        raise ValueError(f"unknown agent {name!r}; choose one of {sorted(AGENTS)}")
-    config = cfg if isinstance(cfg, AgentConfig) else AgentConfig.from_mapping(AGENTS[name], cfg)
-    config.validate()
+    config = agent_config(name, cfg)
     if config.algorithm != "shac":
         raise ValueError(f"agent {name!r} is a {config.algorithm} agent: build it with hyperrl.agents.build_agent")
     device = torch.device(device) if device is not None else env.device

@@ -25,6 +25,7 @@ from typing import Any
 import torch
 from tensordict import TensorDict, TensorDictBase
 
+from hyperrl.agents import env_dims
 from hyperrl.envs import ParametricEnv
 from hyperrl.evaluation import evaluate_when_due, random_policy_return
 from hyperrl.loggers import ProgressBar, WandbRun
@@ -248,7 +249,7 @@ def save_checkpoint(run: Run, pieces: Pieces) -> None:
     """``actor.pt``, then ``checkpoint.pt``: networks, optimisers, episode rows and RNG states, at a window's end."""
     agent, env, device = pieces.agent, pieces.env, run.device
     record = policy_record(
-        run.agent_name, agent.config, agent.actor, (env.obs_dim, env.params_dim, env.action_dim), run.config["env"],
+        run.agent_name, agent.config, agent.actor, env_dims(env), run.config["env"],
         seed=run.seed, episodes=pieces.progress.episodes, precision=run.precision,
     )  # fmt: skip
     save_policy(record, run.run_dir / POLICY_FILE)
