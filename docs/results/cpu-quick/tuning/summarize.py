@@ -9,7 +9,13 @@ beside this file:
 - ``selection.csv``: per (env, agent) the setting of highest IQM, once every setting of the agent's grid has all
   its tuning seeds; ``pending`` until then. Where it is the agent's own yaml setting (``lr-own_w-own``, or
   ``lr3e-4_w-own`` for the MLP agents, whose own pair is 3e-4/3e-4), the committed runs of seeds 0-4 serve;
-- ``sensitivity_<env>.png``: final IQM against the learning rate per agent (and width), with the intervals.
+- ``sensitivity_<env>.png``: final IQM against the learning rate per agent (and width), with the intervals;
+- ``tuned.csv`` and ``tuned.md``: per task whose grid and evaluation runs are all finished, every agent untuned
+  (its own setting, the committed runs of seeds 0-4) beside tuned (its chosen setting on seeds 0-4): the IQM of
+  the final evaluation with its interval, and P(hyperl > agent) and P(hyperl_sac > agent) with rliable's
+  intervals, untuned against untuned and tuned against tuned; then the Stable-Baselines3 rows of
+  ``sb3/sb3_peer.csv`` (``benchmarks/sb3_peer.py``) against the tuned hyperl and hyperl_sac. A task still
+  running is listed as pending, with its count of finished runs.
 
 ``--commands`` prints the training commands (Hydra overrides, to which ``-m`` is appended) of the chosen
 settings on the evaluation seeds 0-4 that the committed runs do not already hold.
@@ -31,10 +37,14 @@ import numpy as np  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
 
 from hyperrl.report.runs import agent_sort_key, load_runs  # noqa: E402
-from hyperrl.report.statistics import MIN_SEEDS, iqm_with_interval  # noqa: E402
+from hyperrl.report.statistics import MIN_SEEDS, iqm_with_interval, probability_of_improvement  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 TUNING_SEEDS = (100, 101, 102)
+EVAL_SEEDS = (0, 1, 2, 3, 4)
+COMMITTED_RUNS = HERE.parent / "runs"  # the main study's runs: every agent at its own setting on seeds 0-4
+LEADERS = ("hyperl", "hyperl_sac")
+QUICK_EPISODES = 200  # sb3_peer.csv rows of another budget (smoke runs) are not the table's
 GRID = {  # the settings each agent family gets (conf/study/tuning.yaml, run.sh)
     "hyper": [f"{lr}_w-own" for lr in ("lr1e-4", "lr3e-4", "lr1e-3", "lr-own")],
     "mlp": [f"{lr}_{w}" for lr in ("lr1e-4", "lr3e-4", "lr1e-3") for w in ("w-own", "w400-300")],
@@ -175,10 +185,127 @@ def eval_commands(chosen: list[dict]) -> list[str]:
     return commands
 
 
+def evaluation_scores(env: str, agent: str, setting: str, own: str, runs_dir: Path) -> np.ndarray | None:
+    """Final evaluation returns of seeds 0-4 at ``setting``, by seed; ``None`` until all five are finished."""
+    root = COMMITTED_RUNS / env / agent if setting == own else runs_dir / env / agent / setting
+    runs = [r for r in load_runs([root]) if r.finished and r.seed in EVAL_SEEDS] if root.exists() else []
+    if sorted(r.seed for r in runs) != list(EVAL_SEEDS):
+        return None
+    return np.array([r.final_eval_return for r in sorted(runs, key=lambda r: r.seed)])
+
+
+def _iqm(scores: np.ndarray, key: str) -> tuple[float, float, float]:
+    return iqm_with_interval(scores, key=key) if len(scores) >= MIN_SEEDS else (math.nan,) * 3
+
+
+def _put(row: dict, name: str, estimate: tuple[float, float, float]) -> None:
+    row[name], row[f"{name}_low"], row[f"{name}_high"] = estimate
+
+
+def _improvement(leader: np.ndarray | None, other: np.ndarray, key: str) -> tuple[float, float, float]:
+    if leader is None or len(leader) < MIN_SEEDS or len(other) < MIN_SEEDS:
+        return (math.nan,) * 3
+    return probability_of_improvement(leader, other, key=key)
+
+
+def sb3_rows(csv_path: Path) -> dict[str, dict[str, np.ndarray]]:
+    """Per env, the final returns of each SB3 configuration on the evaluation seeds, at the quick budget."""
+    if not csv_path.exists():
+        return {}
+    scores: dict[str, dict[str, dict[int, float]]] = defaultdict(lambda: defaultdict(dict))
+    with open(csv_path, newline="") as fh:
+        for row in csv.DictReader(fh):
+            if int(row["total_episodes"]) == QUICK_EPISODES and int(row["seed"]) in EVAL_SEEDS:
+                scores[row["env"]][row["agent"]][int(row["seed"])] = float(row["final_eval_return"])
+    return {
+        env: {label: np.array([by_seed[s] for s in sorted(by_seed)]) for label, by_seed in labels.items()}
+        for env, labels in scores.items()
+    }
+
+
+def comparison_rows(chosen: list[dict], runs_dir: Path, peers: dict[str, dict[str, np.ndarray]]) -> list[dict]:
+    """Untuned beside tuned per agent, then the SB3 rows, for every task whose runs are all finished."""
+    rows = []
+    for env in sorted({c["env"] for c in chosen}):
+        agents = {c["agent"]: c for c in chosen if c["env"] == env}
+        if set(agents) != set(FAMILY) or any(c["chosen"] == "pending" for c in agents.values()):
+            continue
+        own = {a: c["own_setting"] for a, c in agents.items()}
+        untuned = {a: evaluation_scores(env, a, own[a], own[a], runs_dir) for a in agents}
+        chosen_setting = {a: c["chosen"] for a, c in agents.items()}
+        tuned = {a: evaluation_scores(env, a, chosen_setting[a], own[a], runs_dir) for a in agents}
+        if any(v is None for v in (*untuned.values(), *tuned.values())):
+            continue
+        for agent in sorted(agents, key=agent_sort_key):
+            row = {"env": env, "agent": agent, "untuned_setting": own[agent], "tuned_setting": chosen_setting[agent]}
+            for stage, scores, setting in (("untuned", untuned, own), ("tuned", tuned, chosen_setting)):
+                key = f"{env}/{agent}/{setting[agent]}"  # the same runs get the same bootstrap, whatever the stage
+                _put(row, f"{stage}_iqm", _iqm(scores[agent], key))
+                for leader in LEADERS:
+                    leading = None if leader == agent else scores[leader]
+                    _put(
+                        row,
+                        f"p_{leader}_{stage}",
+                        _improvement(leading, scores[agent], f"{leader}/{setting[leader]}/{key}"),
+                    )
+            row["untuned_returns"] = " ".join(f"{v:.2f}" for v in untuned[agent])
+            row["tuned_returns"] = " ".join(f"{v:.2f}" for v in tuned[agent])
+            rows.append(row)
+        for label, scores in sorted(peers.get(env, {}).items()):
+            row = {"env": env, "agent": label, "untuned_setting": "", "tuned_setting": "as named"}
+            _put(row, "tuned_iqm", _iqm(scores, f"{env}/{label}"))
+            for leader in LEADERS:
+                _put(
+                    row,
+                    f"p_{leader}_tuned",
+                    _improvement(tuned[leader], scores, f"{leader}/{chosen_setting[leader]}/{env}/{label}"),
+                )
+            row["tuned_returns"] = " ".join(f"{v:.2f}" for v in scores)
+            rows.append(row)
+    return rows
+
+
+def _cell(row: dict, name: str, digits: int = 2) -> str:
+    point = row.get(name, math.nan)
+    if math.isnan(point):
+        return "—"
+    return f"{point:.{digits}f} [{row[f'{name}_low']:.{digits}f}, {row[f'{name}_high']:.{digits}f}]"
+
+
+def comparison_markdown(rows: list[dict], chosen: list[dict], grid: list[dict]) -> str:
+    """The tuned and untuned tables per finished task, and the count of finished runs of the others."""
+    lines = []
+    for env in sorted({r["env"] for r in rows}):
+        lines += [
+            f"## {env}",
+            "",
+            "IQM of the final evaluation (100 episodes) over seeds 0-4 with its 95% stratified-bootstrap interval; "
+            "P(X > agent) with its interval, untuned against untuned and tuned against tuned.",
+            "",
+            "| agent | untuned setting | untuned IQM | tuned setting | tuned IQM | P(hyperl > agent) untuned "
+            "| tuned | P(hyperl_sac > agent) untuned | tuned |",
+            "|---|---|---:|---|---:|---:|---:|---:|---:|",
+        ]
+        for r in (r for r in rows if r["env"] == env):
+            lines.append(
+                f"| {r['agent']} | {r['untuned_setting'] or '—'} | {_cell(r, 'untuned_iqm', 1)} | {r['tuned_setting']} "
+                f"| {_cell(r, 'tuned_iqm', 1)} | {_cell(r, 'p_hyperl_untuned')} | {_cell(r, 'p_hyperl_tuned')} "
+                f"| {_cell(r, 'p_hyperl_sac_untuned')} | {_cell(r, 'p_hyperl_sac_tuned')} |"
+            )
+        lines.append("")
+    finished = {r["env"] for r in rows}
+    for env in sorted({c["env"] for c in chosen} - finished):
+        done = sum(r["seeds"] for r in grid if r["env"] == env)
+        total = len(TUNING_SEEDS) * sum(len(GRID[f]) for f in FAMILY.values())
+        lines += [f"## {env}: pending", "", f"{done} of the grid's {total} runs are finished.", ""]
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=Path, default=HERE / "runs")
     parser.add_argument("--out", type=Path, default=HERE)
+    parser.add_argument("--sb3", type=Path, default=HERE / "sb3" / "sb3_peer.csv", help="benchmarks/sb3_peer.py's rows")
     parser.add_argument("--commands", action="store_true", help="print the evaluation-seed commands and stop")
     args = parser.parse_args()
     rows = grid_rows(args.runs)
@@ -191,6 +318,9 @@ def main() -> None:
     write_csv(args.out / "selection.csv", chosen)
     (args.out / "grid.md").write_text(grid_markdown(rows))
     plot_sensitivity(rows, args.out)
+    compared = comparison_rows(chosen, args.runs, sb3_rows(args.sb3))
+    write_csv(args.out / "tuned.csv", compared)
+    (args.out / "tuned.md").write_text(comparison_markdown(compared, chosen, rows))
 
 
 if __name__ == "__main__":

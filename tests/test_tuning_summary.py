@@ -1,0 +1,87 @@
+"""docs/results/cpu-quick/tuning/summarize.py: the selection on the tuning seeds and the tuned-against-untuned rows."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from smoke_config import ROOT
+
+pytest.importorskip("rliable")
+
+_spec = importlib.util.spec_from_file_location("tuning_summary", ROOT / "docs/results/cpu-quick/tuning/summarize.py")
+summary = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(summary)
+
+
+def grid_row(env: str, agent: str, setting: str, iqm: float, seeds: int = 3) -> dict:
+    return {"env": env, "agent": agent, "setting": setting, "seeds": seeds, "iqm": iqm}
+
+
+def full_grid(env: str, agent: str, best: str) -> list[dict]:
+    settings = summary.GRID[summary.FAMILY[agent]]
+    return [grid_row(env, agent, s, -10.0 if s == best else -50.0 - i) for i, s in enumerate(settings)]
+
+
+def test_selection_waits_for_every_setting_and_seed_then_takes_the_best_iqm() -> None:
+    rows = full_grid("gyre_param", "td3", "lr1e-3_w400-300")
+    rows[0]["seeds"] = 2  # one tuning seed of one setting still running
+    (pending,) = summary.selection(rows)
+    assert pending["chosen"] == "pending" and pending["settings_done"] == "5/6"
+    rows[0]["seeds"] = 3
+    (chosen,) = summary.selection(rows)
+    assert chosen["chosen"] == "lr1e-3_w400-300" and chosen["chosen_iqm"] == -10.0
+    assert chosen["committed_runs_serve"] is False
+    assert summary.eval_commands([chosen]) == [
+        "python train.py +study=tuning env=gyre_param agent=td3 tune_lr=lr1e-3 tune_width=w400-300 seed=0,1,2,3,4"
+    ]
+
+
+def test_an_agent_whose_own_setting_wins_needs_no_new_runs() -> None:
+    (chosen,) = summary.selection(full_grid("ks_param", "hyperl", "lr-own_w-own"))
+    assert chosen["committed_runs_serve"] is True
+    assert summary.eval_commands([chosen]) == []
+
+
+def test_comparison_rows_pair_untuned_with_untuned_and_tuned_with_tuned(monkeypatch: pytest.MonkeyPatch) -> None:
+    # Tuning lifts td3 above hyperl: P(hyperl > td3) goes from 1 (untuned) to 0 (tuned).
+    scores = {
+        ("hyperl", "lr-own_w-own"): np.array([-10.0, -11, -12, -13, -14]),
+        ("hyperl_sac", "lr-own_w-own"): np.array([-20.0, -21, -22, -23, -24]),
+        ("td3", "lr3e-4_w-own"): np.array([-30.0, -31, -32, -33, -34]),
+        ("td3", "lr1e-3_w400-300"): np.array([-1.0, -2, -3, -4, -5]),
+        ("sac", "lr3e-4_w-own"): np.array([-40.0, -41, -42, -43, -44]),
+    }
+    monkeypatch.setattr(summary, "evaluation_scores", lambda env, agent, setting, own, runs: scores[(agent, setting)])
+    chosen = [
+        {"env": "gyre_param", "agent": a, "chosen": c, "own_setting": summary.OWN_SETTING[summary.FAMILY[a]]}
+        for a, c in [("hyperl", "lr-own_w-own"), ("hyperl_sac", "lr-own_w-own"), ("td3", "lr1e-3_w400-300")]
+        + [("sac", "lr3e-4_w-own")]
+    ]
+    peers = {"gyre_param": {"SB3 TD3": np.array([-15.0, -16, -17])}}
+    rows = {r["agent"]: r for r in summary.comparison_rows(chosen, Path("unused"), peers)}
+    assert list(rows) == ["hyperl", "td3", "sac", "hyperl_sac", "SB3 TD3"]
+    td3 = rows["td3"]
+    assert (td3["p_hyperl_untuned"], td3["p_hyperl_tuned"]) == (1.0, 0.0)
+    assert td3["tuned_iqm"] == pytest.approx(-3.0) and td3["untuned_iqm"] == pytest.approx(-32.0)
+    assert math.isnan(rows["hyperl"]["p_hyperl_tuned"]) and rows["hyperl"]["p_hyperl_sac_tuned"] == 0.0
+    assert rows["SB3 TD3"]["p_hyperl_tuned"] == 1.0 and rows["SB3 TD3"]["p_hyperl_sac_tuned"] == 0.0
+    markdown = summary.comparison_markdown(list(rows.values()), chosen, [])
+    assert "| td3 | lr3e-4_w-own | -32.0 [" in markdown and "| SB3 TD3 | — | — | as named | -16.0 [" in markdown
+
+
+def test_a_task_with_a_pending_agent_or_missing_seeds_gets_no_table(monkeypatch: pytest.MonkeyPatch) -> None:
+    chosen = [
+        {"env": "ks_param", "agent": a, "chosen": "pending" if a == "sac" else own, "own_setting": own}
+        for a, own in ((a, summary.OWN_SETTING[f]) for a, f in summary.FAMILY.items())
+    ]
+    monkeypatch.setattr(summary, "evaluation_scores", lambda *args: np.array([-1.0, -2, -3, -4, -5]))
+    assert summary.comparison_rows(chosen, Path("unused"), {}) == []
+    chosen[3]["chosen"] = chosen[3]["own_setting"]
+    monkeypatch.setattr(summary, "evaluation_scores", lambda *args: None)  # seeds 0-4 not all finished
+    assert summary.comparison_rows(chosen, Path("unused"), {}) == []
+    markdown = summary.comparison_markdown([], chosen, [grid_row("ks_param", "td3", "lr1e-4_w-own", -1.0)])
+    assert "## ks_param: pending" in markdown and "3 of the grid's 60 runs are finished." in markdown
