@@ -25,22 +25,26 @@ from typing import Any
 import torch
 from tensordict import TensorDict, TensorDictBase
 
-from hyperrl.agents import env_dims
 from hyperrl.envs import ParametricEnv
-from hyperrl.evaluation import evaluate_when_due, random_policy_return
-from hyperrl.loggers import ProgressBar, WandbRun
+from hyperrl.evaluation import evaluate_when_due
 from hyperrl.persistence import (
-    METRICS,
-    MetricsCSV,
     NewEpisodes,
     Progress,
     episode_rows,
-    write_checkpoint,
-    write_config,
     write_summary,
 )
-from hyperrl.policy import POLICY_FILE, policy_record, save_policy
-from hyperrl.run import Run
+from hyperrl.run import (
+    Run,
+    RunPieces,
+    close_logs,
+    log_rows,
+    open_logs,
+    open_run_folder,
+    restore_torch_rng,
+    restore_training_state,
+    save_run_state,
+    show_progress,
+)
 from hyperrl.shac import ShacAgent, WindowStart, rollout_window
 
 __all__ = ["train_through_physics", "EpisodeRows", "actor_step", "fit_value"]
@@ -81,18 +85,10 @@ class EpisodeRows:
 
 
 @dataclass
-class Pieces:
-    """What the loop works with: envs, agent, optimisers, the episode rows, and the run's counters and files."""
+class Pieces(RunPieces):
+    """The run's pieces, and the episode rows that stand in for a replay buffer."""
 
-    env: ParametricEnv
-    eval_env: ParametricEnv
-    agent: ShacAgent
-    optimizers: tuple[torch.optim.Optimizer, torch.optim.Optimizer]
     rows: EpisodeRows
-    progress: Progress
-    metrics: MetricsCSV
-    wandb: WandbRun
-    bar: ProgressBar
 
 
 def train_through_physics(
@@ -115,23 +111,13 @@ def train_through_physics(
             evaluation = evaluate_when_due(eval_env, agent.actor, run.eval_seed, progress, protocol, episodes)
             progress.seconds = time.perf_counter() - start
             if episodes.count:
-                rows = episode_rows(episodes, (value_loss, actor_loss), evaluation, progress)
-                pieces.metrics.append(rows)
-                pieces.wandb.log(rows)
-                progress.rows += len(rows)
+                log_rows(pieces, episode_rows(episodes, (value_loss, actor_loss), evaluation, progress))
             final = progress.episodes >= protocol.total_episodes
             if progress.iteration % windows_per_checkpoint == 0 or final:
                 save_checkpoint(run, pieces)
-            pieces.bar.advance(
-                episodes.count,
-                last_eval=progress.evaluations[-1]["eval_return_mean"] if progress.evaluations else float("nan"),
-                frames=int(window["alive"].sum()),
-                seconds=time.perf_counter() - window_start,
-                updates=progress.updates,
-            )
+            show_progress(pieces, episodes.count, int(window["alive"].sum()), time.perf_counter() - window_start)
     finally:
-        pieces.bar.close()
-        pieces.wandb.close()
+        close_logs(pieces)
     return write_summary(
         run.run_dir, env=run.config["env"].get("name"), agent=run.agent_name, seed=run.seed, progress=progress,
         protocol=protocol,
@@ -146,37 +132,20 @@ def build_pieces(
     A fresh run starts ``N`` episodes from the env's reset; a resumed one takes the rows, the networks, the
     optimiser states and the torch and env RNG states of its checkpoint, and so continues exactly.
     """
-    config = run.config
-    run.run_dir.mkdir(parents=True, exist_ok=True)
-    wandb = WandbRun(
-        config.get("logger", {}).get("wandb", {}), run.run_dir, config,
-        checkpoint["progress"]["wandb_id"] if checkpoint else None,
-    )  # fmt: skip
-    write_config(run.run_dir, config)
+    wandb = open_run_folder(run, checkpoint)
     optimizers = agent.optimizers()
     if checkpoint is None:
         rows, progress = EpisodeRows.started(env), Progress()
     else:
-        agent.loss.load_state_dict(checkpoint["loss"])
-        for optimizer, state in zip(optimizers, checkpoint["optimizers"], strict=True):
-            optimizer.load_state_dict(state)
+        progress = restore_training_state(checkpoint, agent, optimizers)
         rows = EpisodeRows(**{k: v.to(run.device) for k, v in checkpoint["buffer"]["rows"].items()})
-        progress = Progress(**checkpoint["progress"])
-        torch.set_rng_state(checkpoint["rng"]["torch"])
-        if run.device.type == "cuda" and checkpoint["rng"].get("cuda") is not None:
-            torch.cuda.set_rng_state(checkpoint["rng"]["cuda"], run.device)
+        restore_torch_rng(checkpoint["rng"], run.device)
         env.set_rng_state(checkpoint["rng"]["env"])
-    progress.wandb_id = wandb.id
-    metrics = MetricsCSV(run.run_dir / METRICS, keep_rows=progress.rows if checkpoint else None)
-    if progress.random_return is None:
-        progress.random_return = random_policy_return(eval_env, run.seed, run.device)
-    bar = ProgressBar(
-        total=run.protocol.total_episodes,
-        initial=progress.episodes,
-        desc=f"{config['env'].get('name', '')}/{run.agent_name}",
-        enabled=config.get("logger", {}).get("progress", True),
-    )
-    return Pieces(env, eval_env, agent, optimizers, rows, progress, metrics, wandb, bar)
+    metrics, bar = open_logs(run, eval_env, progress, wandb, resumed=checkpoint is not None)
+    return Pieces(
+        env=env, eval_env=eval_env, agent=agent, optimizers=optimizers, progress=progress, metrics=metrics,
+        wandb=wandb, bar=bar, rows=rows,
+    )  # fmt: skip
 
 
 def actor_step(
@@ -246,23 +215,5 @@ def finish_episodes(pieces: Pieces, window: TensorDictBase) -> NewEpisodes:
 
 
 def save_checkpoint(run: Run, pieces: Pieces) -> None:
-    """``actor.pt``, then ``checkpoint.pt``: networks, optimisers, episode rows and RNG states, at a window's end."""
-    agent, env, device = pieces.agent, pieces.env, run.device
-    record = policy_record(
-        run.agent_name, agent.config, agent.actor, env_dims(env), run.config["env"],
-        seed=run.seed, episodes=pieces.progress.episodes, precision=run.precision,
-    )  # fmt: skip
-    save_policy(record, run.run_dir / POLICY_FILE)
-    write_checkpoint(
-        run.checkpoint_path,
-        config=run.config,
-        loss=agent.loss.state_dict(),
-        optimizers=[opt.state_dict() for opt in pieces.optimizers],
-        buffer={"rows": pieces.rows.state_dict()},  # no replay buffer: the episodes in flight take its place
-        rng={
-            "torch": torch.get_rng_state(),
-            "env": env.get_rng_state(),
-            "cuda": torch.cuda.get_rng_state(device) if device.type == "cuda" else None,
-        },
-        progress=pieces.progress,
-    )
+    """``actor.pt``, then ``checkpoint.pt`` at a window's end: the episodes in flight take the buffer's place."""
+    save_run_state(run, pieces, {"rows": pieces.rows.state_dict()}, rng={"env": pieces.env.get_rng_state()})

@@ -33,14 +33,14 @@ from torchrl.collectors import Collector
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.envs import TransformedEnv
 
-from hyperrl.agents import AGENTS, Agent, AgentConfig, Optimizers, build_agent, env_dims
+from hyperrl.agents import AGENTS, Agent, AgentConfig, Optimizers, build_agent
 from hyperrl.collection import BUFFER_KEYS, make_collector, make_replay_buffer, reset_if_mid_episode
 from hyperrl.dynamics._checks import check_seed, resolve_device
 from hyperrl.envs import SYSTEMS, ParametricEnv
 from hyperrl.envs import make_env as _make_env
 from hyperrl.estimation import make_params_transform, parse_params_source
-from hyperrl.evaluation import episode_sums, evaluate, evaluate_when_due, random_policy_return
-from hyperrl.loggers import WANDB_MODES, ProgressBar, WandbRun, check_wandb_mode
+from hyperrl.evaluation import episode_sums, evaluate, evaluate_when_due
+from hyperrl.loggers import WANDB_MODES, WandbRun, check_wandb_mode
 from hyperrl.nets.precision import check_precision, precision_scope
 from hyperrl.persistence import (
     CHECKPOINT,
@@ -61,13 +61,21 @@ from hyperrl.persistence import (
     remove_run,
     run_files,
     same_run,
-    write_checkpoint,
-    write_config,
     write_summary,
 )
-from hyperrl.policy import POLICY_FILE, policy_record, save_policy
 from hyperrl.protocol import ConfigError, Protocol
-from hyperrl.run import Run
+from hyperrl.run import (
+    Run,
+    RunPieces,
+    close_logs,
+    log_rows,
+    open_logs,
+    open_run_folder,
+    restore_torch_rng,
+    restore_training_state,
+    save_run_state,
+    show_progress,
+)
 from hyperrl.runlock import FolderInUse, RunFolderLock, check_unlocked
 from hyperrl.shac import ShacAgent, build_shac_agent, check_differentiable
 from hyperrl.shac_training import train_through_physics
@@ -103,19 +111,11 @@ _atomic_save, _same_run = atomic_save, same_run
 
 # ---------------------------------------------------------------------------- the run and its pieces
 @dataclass
-class Pieces:
-    """The TorchRL pieces of Algorithm 2, and the run's counters, files and loggers."""
+class Pieces(RunPieces):
+    """The TorchRL pieces of Algorithm 2 beside the run's: the replay buffer and the collector."""
 
-    env: ParametricEnv
-    eval_env: ParametricEnv
-    agent: Agent
-    optimizers: Optimizers
     buffer: TensorDictReplayBuffer
     collector: Collector
-    progress: Progress
-    metrics: MetricsCSV
-    wandb: WandbRun
-    bar: ProgressBar
 
 
 # ---------------------------------------------------------------------------- Algorithm 2
@@ -385,24 +385,15 @@ def build_pieces(
     The order is part of the RNG stream: the random-policy reference runs on its own stream, and a resumed
     run restores the RNG states around the collector's construction-time reset exactly as the first run had them.
     """
-    protocol, config = run.protocol, run.config
-    run.run_dir.mkdir(parents=True, exist_ok=True)
-    wandb = WandbRun(
-        config.get("logger", {}).get("wandb", {}),
-        run.run_dir,
-        config,
-        checkpoint["progress"]["wandb_id"] if checkpoint else None,
-    )
-    write_config(run.run_dir, config)
+    protocol = run.protocol
+    wandb = open_run_folder(run, checkpoint)
     optimizers = agent.optimizers()
     buffer = make_replay_buffer(protocol.buffer_size, protocol.batch_size, run.device)
     progress = Progress()
     if checkpoint is not None:
-        progress = restore_training_state(checkpoint, agent, optimizers, buffer)
-    progress.wandb_id = wandb.id
-    metrics = MetricsCSV(run.run_dir / METRICS, keep_rows=progress.rows if checkpoint else None)
-    if progress.random_return is None:
-        progress.random_return = random_policy_return(eval_env, run.seed, run.device)
+        progress = restore_training_state(checkpoint, agent, optimizers)
+        buffer.load_state_dict(checkpoint["buffer"])
+    metrics, bar = open_logs(run, eval_env, progress, wandb, resumed=checkpoint is not None)
     if checkpoint is not None and not run.reset_at_each_iter:
         # The iteration after the checkpoint continues from the envs' last reset: replay it as the
         # collector's construction-time reset, from the env generator's state just before it.
@@ -416,34 +407,13 @@ def build_pieces(
         reset_at_each_iter=run.reset_at_each_iter,
     )
     if checkpoint is not None:  # after the collector's construction-time reset, as in the first run
-        restore_rng(checkpoint["rng"], env, run.device, run.reset_at_each_iter)
-    bar = ProgressBar(
-        total=protocol.total_episodes,
-        initial=progress.episodes,
-        desc=f"{config['env'].get('name', '')}/{run.agent_name}",
-        enabled=config.get("logger", {}).get("progress", True),
-    )
-    return Pieces(env, eval_env, agent, optimizers, buffer, collector, progress, metrics, wandb, bar)
-
-
-def restore_training_state(
-    checkpoint: dict[str, Any], agent: Agent, optimizers: Optimizers, buffer: TensorDictReplayBuffer
-) -> Progress:
-    """Load the checkpoint's networks, optimiser states and replay buffer; return its counters."""
-    agent.loss.load_state_dict(checkpoint["loss"])
-    for opt, state in zip(optimizers, checkpoint["optimizers"], strict=True):
-        opt.load_state_dict(state)
-    buffer.load_state_dict(checkpoint["buffer"])
-    return Progress(**checkpoint["progress"])
-
-
-def restore_rng(rng: dict[str, Any], env: ParametricEnv, device: torch.device, reset_at_each_iter: bool) -> None:
-    """Put back the torch (and CUDA) RNG states of the checkpoint and, with a reset at each iteration, the env's."""
-    torch.set_rng_state(rng["torch"])
-    if device.type == "cuda" and rng.get("cuda") is not None:
-        torch.cuda.set_rng_state(rng["cuda"], device)
-    if reset_at_each_iter:
-        env.set_rng_state(rng["env"])
+        restore_torch_rng(checkpoint["rng"], run.device)
+        if run.reset_at_each_iter:
+            env.set_rng_state(checkpoint["rng"]["env"])
+    return Pieces(
+        env=env, eval_env=eval_env, agent=agent, optimizers=optimizers, progress=progress, metrics=metrics,
+        wandb=wandb, bar=bar, buffer=buffer, collector=collector,
+    )  # fmt: skip
 
 
 @contextmanager
@@ -452,9 +422,8 @@ def shut_down_at_exit(pieces: Pieces) -> Iterator[None]:
     try:
         yield
     finally:
-        pieces.bar.close()
         pieces.collector.shutdown()
-        pieces.wandb.close()
+        close_logs(pieces)
 
 
 # ---------------------------------------------------------------------------- the steps of an iteration
@@ -525,55 +494,11 @@ def _update(
     return critic_loss.detach(), policy_losses["actor"].detach()
 
 
-def log_rows(pieces: Pieces, rows: list[dict[str, Any]]) -> None:
-    """Append the rows to ``metrics.csv`` (fsynced) and W&B, and count them for the checkpoint."""
-    pieces.metrics.append(rows)
-    pieces.wandb.log(rows)
-    pieces.progress.rows += len(rows)
-
-
 def save_checkpoint(run: Run, pieces: Pieces) -> None:
-    """Write ``actor.pt``, then ``checkpoint.pt``: everything to continue exactly from the next iteration.
-
-    The policy file first: a kill between the two writes repeats this iteration on resume, which rewrites it
-    identically, so ``actor.pt`` is never older than the checkpoint.
-    """
-    agent, env, device = pieces.agent, pieces.env, run.device
-    record = policy_record(
-        run.agent_name,
-        agent.config,
-        agent.actor,
-        env_dims(env),
-        run.config["env"],
-        seed=run.seed,
-        episodes=pieces.progress.episodes,
-        precision=run.precision,
+    """``actor.pt``, then ``checkpoint.pt`` with the replay buffer and the env's RNG states (:func:`save_run_state`)."""
+    env = pieces.env
+    save_run_state(
+        run, pieces, pieces.buffer.state_dict(),
+        rng={"env": env.get_rng_state(), "env_at_reset": env.rng_state_at_last_reset()},
         **({"params_source": str(run.config["params_source"])} if _two_stage(run) else {}),
-    )
-    save_policy(record, run.run_dir / POLICY_FILE)
-    write_checkpoint(
-        run.checkpoint_path,
-        config=run.config,
-        loss=agent.loss.state_dict(),
-        optimizers=[opt.state_dict() for opt in pieces.optimizers],
-        buffer=pieces.buffer.state_dict(),
-        rng={
-            "torch": torch.get_rng_state(),
-            "env": env.get_rng_state(),
-            "env_at_reset": env.rng_state_at_last_reset(),
-            "cuda": torch.cuda.get_rng_state(device) if device.type == "cuda" else None,
-        },
-        progress=pieces.progress,
-    )
-
-
-def show_progress(pieces: Pieces, new_episodes: int, frames: int, seconds: float) -> None:
-    """Advance the bar by the new episodes, with the last evaluation, this iteration's frames/s and the updates."""
-    evaluations = pieces.progress.evaluations
-    pieces.bar.advance(
-        new_episodes,
-        last_eval=evaluations[-1]["eval_return_mean"] if evaluations else float("nan"),
-        frames=frames,
-        seconds=seconds,
-        updates=pieces.progress.updates,
-    )
+    )  # fmt: skip
