@@ -28,6 +28,7 @@ import csv
 import math
 from collections import defaultdict
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -131,38 +132,45 @@ def grid_markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _errorbar(ax, points: list[dict], **style) -> Any:
+    """The cost (minus the return: every reward is minus a cost) on a log axis, its interval as the bar."""
+    x = [p["actor_lr"] for p in points]
+    cost = np.array([-p["iqm"] for p in points])
+    err = np.array([[p["high"] - p["iqm"] for p in points], [p["iqm"] - p["low"] for p in points]])
+    return ax.errorbar(x, cost, yerr=err, capsize=3, **style)
+
+
 def plot_sensitivity(rows: list[dict], out_dir: Path) -> list[Path]:
-    """Final IQM against the learning rate (actor and critic together), one line per agent and width."""
+    """Final IQM against the learning rate (actor and critics together): a panel per agent, a line per width.
+
+    The panels share a log axis of the cost (minus the return), lower is better, so that a run-away seed does
+    not flatten the rest and each agent's spread across the grid compares with the others'. The agent's own
+    pair (hyperl's actor 1e-4 and critics 3e-4) is a square at the actor's rate.
+    """
     paths = []
     for env in sorted({r["env"] for r in rows}):
-        fig, ax = plt.subplots(figsize=(6, 4), dpi=100)
-        lines: dict[tuple[str, str], list[dict]] = defaultdict(list)
-        for r in rows:
-            if r["env"] == env and not math.isnan(r["iqm"]):
-                lines[(r["agent"], r["hidden"])].append(r)
-        for (agent, hidden), points in sorted(lines.items(), key=lambda kv: agent_sort_key(kv[0][0])):
-            same_lr = sorted((p for p in points if p["actor_lr"] == p["critic_lr"]), key=lambda p: p["actor_lr"])
-            label = f"{agent} ({hidden})"
-            if same_lr:
-                x = [p["actor_lr"] for p in same_lr]
-                y = np.array([p["iqm"] for p in same_lr])
-                err = np.array([[p["iqm"] - p["low"] for p in same_lr], [p["high"] - p["iqm"] for p in same_lr]])
-                bar = ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=label)
-                label, color = None, bar[0].get_color()
-            else:
-                color = None
-            for p in points:
-                if p["actor_lr"] != p["critic_lr"]:  # the agent's own pair (hyperl's 1e-4 / 3e-4): a lone marker
-                    ax.errorbar(
-                        [p["actor_lr"]], [p["iqm"]], yerr=[[p["iqm"] - p["low"]], [p["high"] - p["iqm"]]],
-                        marker="s", capsize=3, color=color, linestyle="none",
-                        label=label or f"{agent}: actor {p['actor_lr']:g}, critics {p['critic_lr']:g}",
-                    )  # fmt: skip
-        ax.set_xscale("log")
-        ax.set_xlabel("learning rate (actor and critics)")
-        ax.set_ylabel("final evaluation return, IQM over tuning seeds")
-        ax.set_title(f"{env}: sensitivity to the learning rate (95% CI)")
-        ax.legend(fontsize=7)
+        done = [r for r in rows if r["env"] == env and not math.isnan(r["iqm"])]
+        agents = sorted({r["agent"] for r in done}, key=agent_sort_key)
+        if not agents:
+            continue
+        fig, axes = plt.subplots(1, len(agents), figsize=(3.2 * len(agents), 3.4), dpi=100, squeeze=False, sharey=True)
+        for ax, agent in zip(axes[0], agents, strict=True):
+            mine = [r for r in done if r["agent"] == agent]
+            for hidden in sorted({r["hidden"] for r in mine}):
+                points = [r for r in mine if r["hidden"] == hidden]
+                same_lr = sorted((p for p in points if p["actor_lr"] == p["critic_lr"]), key=lambda p: p["actor_lr"])
+                bar = _errorbar(ax, same_lr, marker="o", label=f"{hidden}, actor = critics")
+                own = [p for p in points if p["actor_lr"] != p["critic_lr"]]
+                if own:
+                    label = f"actor {own[0]['actor_lr']:g}, critics {own[0]['critic_lr']:g}"
+                    _errorbar(ax, own, marker="s", linestyle="none", color=bar[0].get_color(), label=label)
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.set_title(agent)
+            ax.set_xlabel("learning rate")
+            ax.legend(fontsize=7)
+        axes[0][0].set_ylabel("final eval cost = -return, lower is better\n(IQM of the tuning seeds, 95% CI)")
+        fig.suptitle(f"{env}: sensitivity to the learning rate")
         fig.tight_layout()
         path = out_dir / f"sensitivity_{env}.png"
         fig.savefig(path)
