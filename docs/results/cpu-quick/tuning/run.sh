@@ -1,17 +1,19 @@
 #!/usr/bin/env bash
 # The equal-budget tuning study (conf/study/tuning.yaml), in stages:
-#   bash docs/results/cpu-quick/tuning/run.sh [grid|eval|summary ...]   (default: all three, in this order)
+#   bash docs/results/cpu-quick/tuning/run.sh [grid|eval|sb3|summary ...]   (default: all four, in this order)
 #   grid     every agent's grid on the tuning seeds 100-102, task by task (ENVS, default gyre_param ks_param)
 #   eval     the chosen setting of each agent on the evaluation seeds 0-4, where the committed runs lack it
-#   summary  grid.csv, grid.md, selection.csv and the sensitivity figures (summarize.py)
+#   sb3      the Stable-Baselines3 peer rows (benchmarks/sb3_peer.py) on seeds 0-4: TD3 at the project's setting
+#            and at SB3's defaults, SAC at the project's (= SB3's) setting; needs pip install -e '.[sb3]'
+#   summary  grid.csv, grid.md, selection.csv, the sensitivity figures, tuned.md and tuned.csv (summarize.py)
 # N_JOBS=2 runs two runs at once (one torch thread each). Resumable at run granularity: a finished run is
-# skipped (summary.json), an interrupted one resumes from its checkpoint.pt.
+# skipped (summary.json), an interrupted one resumes from its checkpoint.pt; an SB3 seed in sb3_peer.csv is skipped.
 set -euo pipefail
 cd "$(dirname "$0")/../../../.."
 HERE=docs/results/cpu-quick/tuning
 ENVS=${ENVS:-gyre_param ks_param}
 N_JOBS=${N_JOBS:-1}
-STAGES=${*:-grid eval summary}
+STAGES=${*:-grid eval sb3 summary}
 export OMP_NUM_THREADS=1
 for stage in $STAGES; do
   case $stage in
@@ -25,8 +27,15 @@ for stage in $STAGES; do
       python $HERE/summarize.py --commands | while read -r command; do
         $command hydra.launcher.n_jobs=$N_JOBS -m < /dev/null
       done ;;
+    sb3)
+      for env in $ENVS; do
+        for run in "td3 project" "td3 sb3" "sac project"; do
+          set -- $run
+          python benchmarks/sb3_peer.py --env $env --algo $1 --setting $2 --seeds 0 1 2 3 4 --out $HERE/sb3
+        done
+      done ;;
     summary)
       python $HERE/summarize.py ;;
-    *) echo "error: unknown stage $stage (grid, eval, summary)" >&2; exit 2 ;;
+    *) echo "error: unknown stage $stage (grid, eval, sb3, summary)" >&2; exit 2 ;;
   esac
 done

@@ -1,21 +1,22 @@
 """The tuning study's grid, each agent's chosen setting and the sensitivity figure: ``python summarize.py``.
 
 Reads the grid runs under ``runs/<env>/<agent>/<tune_lr>_<tune_width>/seed<N>`` (the tuning seeds), and writes
-beside this file:
+beside this file, for the tasks whose whole grid is finished (a task still running only gets its count of finished
+runs in ``tuned.md``):
 
 - ``grid.csv`` and ``grid.md``: per (env, agent, setting) the finished tuning seeds, their final evaluation
   returns, and the interquartile mean with rliable's 95% stratified-bootstrap interval
   (:func:`hyperrl.report.statistics.iqm_with_interval`; none from fewer than 3 seeds);
-- ``selection.csv``: per (env, agent) the setting of highest IQM, once every setting of the agent's grid has all
-  its tuning seeds; ``pending`` until then. Where it is the agent's own yaml setting (``lr-own_w-own``, or
-  ``lr3e-4_w-own`` for the MLP agents, whose own pair is 3e-4/3e-4), the committed runs of seeds 0-4 serve;
+- ``selection.csv``: per (env, agent) the setting of highest IQM. Where it is the agent's own yaml setting
+  (``lr-own_w-own``, or ``lr3e-4_w-own`` for the MLP agents, whose own pair is 3e-4/3e-4), the committed runs of
+  seeds 0-4 serve;
 - ``sensitivity_<env>.png``: final IQM against the learning rate per agent (and width), with the intervals;
 - ``tuned.csv`` and ``tuned.md``: per task whose grid and evaluation runs are all finished, every agent untuned
   (its own setting, the committed runs of seeds 0-4) beside tuned (its chosen setting on seeds 0-4): the IQM of
   the final evaluation with its interval, and P(hyperl > agent) and P(hyperl_sac > agent) with rliable's
   intervals, untuned against untuned and tuned against tuned; then the Stable-Baselines3 rows of
-  ``sb3/sb3_peer.csv`` (``benchmarks/sb3_peer.py``) against the tuned hyperl and hyperl_sac. A task still
-  running is listed as pending, with its count of finished runs.
+  ``sb3/sb3_peer.csv`` (``benchmarks/sb3_peer.py``) that hold all five seeds, against the tuned hyperl and
+  hyperl_sac.
 
 ``--commands`` prints the training commands (Hydra overrides, to which ``-m`` is appended) of the chosen
 settings on the evaluation seeds 0-4 that the committed runs do not already hold.
@@ -109,6 +110,17 @@ def selection(rows: list[dict]) -> list[dict]:
             }
         )
     return chosen
+
+
+def grid_finished(chosen: list[dict]) -> set[str]:
+    """The tasks where every agent's whole grid is finished, so that each has its chosen setting."""
+    envs = {c["env"] for c in chosen}
+    return {
+        env
+        for env in envs
+        if {c["agent"] for c in chosen if c["env"] == env} == set(FAMILY)
+        and all(c["chosen"] != "pending" for c in chosen if c["env"] == env)
+    }
 
 
 def write_csv(path: Path, rows: list[dict]) -> None:
@@ -217,7 +229,7 @@ def _improvement(leader: np.ndarray | None, other: np.ndarray, key: str) -> tupl
 
 
 def sb3_rows(csv_path: Path) -> dict[str, dict[str, np.ndarray]]:
-    """Per env, the final returns of each SB3 configuration on the evaluation seeds, at the quick budget."""
+    """Per env, the final returns of each SB3 configuration that has all the evaluation seeds, at the quick budget."""
     if not csv_path.exists():
         return {}
     scores: dict[str, dict[str, dict[int, float]]] = defaultdict(lambda: defaultdict(dict))
@@ -226,7 +238,11 @@ def sb3_rows(csv_path: Path) -> dict[str, dict[str, np.ndarray]]:
             if int(row["total_episodes"]) == QUICK_EPISODES and int(row["seed"]) in EVAL_SEEDS:
                 scores[row["env"]][row["agent"]][int(row["seed"])] = float(row["final_eval_return"])
     return {
-        env: {label: np.array([by_seed[s] for s in sorted(by_seed)]) for label, by_seed in labels.items()}
+        env: {
+            label: np.array([by_seed[s] for s in EVAL_SEEDS])
+            for label, by_seed in labels.items()
+            if set(by_seed) == set(EVAL_SEEDS)
+        }
         for env, labels in scores.items()
     }
 
@@ -321,12 +337,16 @@ def main() -> None:
     if args.commands:
         print("\n".join(eval_commands(chosen)))
         return
+    # A task whose grid is still running writes nothing but its count of finished runs (in tuned.md).
+    tuned_tasks = grid_finished(chosen)
+    finished_rows = [r for r in rows if r["env"] in tuned_tasks]
+    finished_choices = [c for c in chosen if c["env"] in tuned_tasks]
     args.out.mkdir(parents=True, exist_ok=True)
-    write_csv(args.out / "grid.csv", rows)
-    write_csv(args.out / "selection.csv", chosen)
-    (args.out / "grid.md").write_text(grid_markdown(rows))
-    plot_sensitivity(rows, args.out)
-    compared = comparison_rows(chosen, args.runs, sb3_rows(args.sb3))
+    write_csv(args.out / "grid.csv", finished_rows)
+    write_csv(args.out / "selection.csv", finished_choices)
+    (args.out / "grid.md").write_text(grid_markdown(finished_rows))
+    plot_sensitivity(finished_rows, args.out)
+    compared = comparison_rows(finished_choices, args.runs, sb3_rows(args.sb3))
     write_csv(args.out / "tuned.csv", compared)
     (args.out / "tuned.md").write_text(comparison_markdown(compared, chosen, rows))
 
