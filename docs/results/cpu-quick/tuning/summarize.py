@@ -56,6 +56,11 @@ OWN_SETTING = {"hyper": "lr-own_w-own", "mlp": "lr3e-4_w-own"}
 COLUMNS = ["env", "agent", "setting", "actor_lr", "critic_lr", "hidden", "seeds", "final_returns", "iqm", "low", "high"]
 
 
+def _iqm(scores: np.ndarray, key: str) -> tuple[float, float, float]:
+    """The IQM and its interval; none from fewer than :data:`MIN_SEEDS` seeds."""
+    return iqm_with_interval(scores, key=key) if len(scores) >= MIN_SEEDS else (math.nan,) * 3
+
+
 def grid_rows(runs_dir: Path) -> list[dict]:
     """One row per (env, agent, setting) of the finished grid runs."""
     groups: dict[tuple[str, str, str], list] = defaultdict(list)
@@ -66,9 +71,7 @@ def grid_rows(runs_dir: Path) -> list[dict]:
     for (env, agent, setting), runs in sorted(groups.items(), key=lambda kv: (kv[0][0], agent_sort_key(kv[0][1]))):
         finals = np.array([r.final_eval_return for r in sorted(runs, key=lambda r: r.seed)])
         hidden = OmegaConf.load(runs[0].path / "config.yaml").agent.hidden
-        point, low, high = (
-            iqm_with_interval(finals, key=f"{env}/{agent}/{setting}") if len(finals) >= MIN_SEEDS else (math.nan,) * 3
-        )
+        point, low, high = _iqm(finals, key=f"{env}/{agent}/{setting}")
         rows.append(
             {
                 "env": env,
@@ -214,10 +217,6 @@ def evaluation_scores(env: str, agent: str, setting: str, own: str, runs_dir: Pa
     return np.array([r.final_eval_return for r in sorted(runs, key=lambda r: r.seed)])
 
 
-def _iqm(scores: np.ndarray, key: str) -> tuple[float, float, float]:
-    return iqm_with_interval(scores, key=key) if len(scores) >= MIN_SEEDS else (math.nan,) * 3
-
-
 def _put(row: dict, name: str, estimate: tuple[float, float, float]) -> None:
     row[name], row[f"{name}_low"], row[f"{name}_high"] = estimate
 
@@ -250,10 +249,8 @@ def sb3_rows(csv_path: Path) -> dict[str, dict[str, np.ndarray]]:
 def comparison_rows(chosen: list[dict], runs_dir: Path, peers: dict[str, dict[str, np.ndarray]]) -> list[dict]:
     """Untuned beside tuned per agent, then the SB3 rows, for every task whose runs are all finished."""
     rows = []
-    for env in sorted({c["env"] for c in chosen}):
+    for env in sorted(grid_finished(chosen)):
         agents = {c["agent"]: c for c in chosen if c["env"] == env}
-        if set(agents) != set(FAMILY) or any(c["chosen"] == "pending" for c in agents.values()):
-            continue
         own = {a: c["own_setting"] for a, c in agents.items()}
         untuned = {a: evaluation_scores(env, a, own[a], own[a], runs_dir) for a in agents}
         chosen_setting = {a: c["chosen"] for a, c in agents.items()}
