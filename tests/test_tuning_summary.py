@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib.util
 import math
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -85,3 +86,17 @@ def test_a_task_with_a_pending_agent_or_missing_seeds_gets_no_table(monkeypatch:
     assert summary.comparison_rows(chosen, Path("unused"), {}) == []
     markdown = summary.comparison_markdown([], chosen, [grid_row("ks_param", "td3", "lr1e-4_w-own", -1.0)])
     assert "## ks_param: pending" in markdown and "3 of the grid's 60 runs are finished." in markdown
+    markdown = summary.comparison_markdown([], chosen, [], {"ks_param": (7, 10)})
+    assert "7 of the 10 evaluation runs of its changed settings are finished." in markdown
+
+
+def test_evaluation_progress_counts_the_finished_seeds_of_changed_settings_only(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    own = {a: summary.OWN_SETTING[f] for a, f in summary.FAMILY.items()}
+    chosen = [{"env": "ks_param", "agent": a, "chosen": own[a], "own_setting": own[a]} for a in own]
+    chosen[2]["chosen"] = "lr1e-3_w400-300"  # td3 changed: seeds 0-4 are needed, the others' committed runs serve
+    (tmp_path / "ks_param/td3/lr1e-3_w400-300").mkdir(parents=True)
+    runs = [SimpleNamespace(finished=s != 2, seed=s) for s in (0, 1, 2, 100)]  # seed 2 running; 100 a tuning seed
+    monkeypatch.setattr(summary, "load_runs", lambda roots: runs)
+    assert summary.evaluation_progress(chosen, tmp_path) == {"ks_param": (2, 5)}

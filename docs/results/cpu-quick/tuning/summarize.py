@@ -217,6 +217,21 @@ def evaluation_scores(env: str, agent: str, setting: str, own: str, runs_dir: Pa
     return np.array([r.final_eval_return for r in sorted(runs, key=lambda r: r.seed)])
 
 
+def evaluation_progress(chosen: list[dict], runs_dir: Path) -> dict[str, tuple[int, int]]:
+    """Per task whose grid is finished: the finished evaluation runs of its changed settings, and how many it needs."""
+    progress = {}
+    for env in grid_finished(chosen):
+        changed = [c for c in chosen if c["env"] == env and c["chosen"] != c["own_setting"]]
+        done = sum(
+            r.finished and r.seed in EVAL_SEEDS
+            for c in changed
+            if (runs_dir / env / c["agent"] / c["chosen"]).exists()
+            for r in load_runs([runs_dir / env / c["agent"] / c["chosen"]])
+        )
+        progress[env] = (done, len(changed) * len(EVAL_SEEDS))
+    return progress
+
+
 def _put(row: dict, name: str, estimate: tuple[float, float, float]) -> None:
     row[name], row[f"{name}_low"], row[f"{name}_high"] = estimate
 
@@ -293,8 +308,13 @@ def _cell(row: dict, name: str, digits: int = 2) -> str:
     return f"{point:.{digits}f} [{row[f'{name}_low']:.{digits}f}, {row[f'{name}_high']:.{digits}f}]"
 
 
-def comparison_markdown(rows: list[dict], chosen: list[dict], grid: list[dict]) -> str:
-    """The tuned and untuned tables per finished task, and the count of finished runs of the others."""
+def comparison_markdown(
+    rows: list[dict], chosen: list[dict], grid: list[dict], evaluations: dict[str, tuple[int, int]] | None = None
+) -> str:
+    """The tuned and untuned tables per finished task, and the count of finished runs of the others.
+
+    ``evaluations`` is :func:`evaluation_progress`: a task whose grid is finished counts its evaluation runs.
+    """
     lines = []
     for env in sorted({r["env"] for r in rows}):
         lines += [
@@ -318,7 +338,11 @@ def comparison_markdown(rows: list[dict], chosen: list[dict], grid: list[dict]) 
     for env in sorted({c["env"] for c in chosen} - finished):
         done = sum(r["seeds"] for r in grid if r["env"] == env)
         total = len(TUNING_SEEDS) * sum(len(GRID[f]) for f in FAMILY.values())
-        lines += [f"## {env}: pending", "", f"{done} of the grid's {total} runs are finished.", ""]
+        status = f"{done} of the grid's {total} runs are finished."
+        if env in (evaluations or {}):
+            finished_evaluations, needed = evaluations[env]
+            status += f" {finished_evaluations} of the {needed} evaluation runs of its changed settings are finished."
+        lines += [f"## {env}: pending", "", status, ""]
     return "\n".join(lines)
 
 
@@ -345,7 +369,8 @@ def main() -> None:
     plot_sensitivity(finished_rows, args.out)
     compared = comparison_rows(finished_choices, args.runs, sb3_rows(args.sb3))
     write_csv(args.out / "tuned.csv", compared)
-    (args.out / "tuned.md").write_text(comparison_markdown(compared, chosen, rows))
+    progress = evaluation_progress(finished_choices, args.runs)
+    (args.out / "tuned.md").write_text(comparison_markdown(compared, chosen, rows, progress))
 
 
 if __name__ == "__main__":
