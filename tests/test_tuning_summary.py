@@ -100,3 +100,16 @@ def test_evaluation_progress_counts_the_finished_seeds_of_changed_settings_only(
     runs = [SimpleNamespace(finished=s != 2, seed=s) for s in (0, 1, 2, 100)]  # seed 2 running; 100 a tuning seed
     monkeypatch.setattr(summary, "load_runs", lambda roots: runs)
     assert summary.evaluation_progress(chosen, tmp_path) == {"ks_param": (2, 5)}
+
+
+def test_sb3_rows_keep_full_budget_configurations_with_every_evaluation_seed(tmp_path: Path) -> None:
+    episodes, max_steps = summary.committed_budget("gyre_param")
+    path = tmp_path / "sb3_peer.csv"
+    lines = ["env,agent,seed,final_eval_return,total_episodes,max_steps"]
+    lines += [f"gyre_param,SB3 TD3,{s},{-s},{episodes},{max_steps}" for s in summary.EVAL_SEEDS]
+    lines += [f"gyre_param,SB3 SAC,{s},{-s},{episodes},{max_steps}" for s in summary.EVAL_SEEDS[:4]]  # seed 4 missing
+    lines += [f"gyre_param,SB3 smoke,{s},{-s},{episodes},{max_steps // 10}" for s in summary.EVAL_SEEDS]
+    path.write_text("\n".join(lines) + "\n")
+    peers = summary.sb3_rows(path)
+    assert list(peers["gyre_param"]) == ["SB3 TD3"]
+    np.testing.assert_array_equal(peers["gyre_param"]["SB3 TD3"], [0.0, -1, -2, -3, -4])

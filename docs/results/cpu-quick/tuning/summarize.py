@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import math
 from collections import defaultdict
 from pathlib import Path
@@ -46,7 +47,6 @@ TUNING_SEEDS = (100, 101, 102)
 EVAL_SEEDS = (0, 1, 2, 3, 4)
 COMMITTED_RUNS = HERE.parent / "runs"  # the main study's runs: every agent at its own setting on seeds 0-4
 LEADERS = ("hyperl", "hyperl_sac")
-QUICK_EPISODES = 200  # sb3_peer.csv rows of another budget (smoke runs) are not the table's
 GRID = {  # the settings each agent family gets (conf/study/tuning.yaml, run.sh)
     "hyper": [f"{lr}_w-own" for lr in ("lr1e-4", "lr3e-4", "lr1e-3", "lr-own")],
     "mlp": [f"{lr}_{w}" for lr in ("lr1e-4", "lr3e-4", "lr1e-3") for w in ("w-own", "w400-300")],
@@ -242,14 +242,23 @@ def _improvement(leader: np.ndarray | None, other: np.ndarray, key: str) -> tupl
     return probability_of_improvement(leader, other, key=key)
 
 
+@functools.cache
+def committed_budget(env: str) -> tuple[int, int]:
+    """The training episodes and the episode length of the committed runs of ``env`` (hyperl's seed 0)."""
+    config = OmegaConf.load(COMMITTED_RUNS / env / "hyperl" / "seed0" / "config.yaml")
+    return config.protocol.total_episodes, config.protocol.max_steps or config.env.max_steps
+
+
 def sb3_rows(csv_path: Path) -> dict[str, dict[str, np.ndarray]]:
-    """Per env, the final returns of each SB3 configuration that has all the evaluation seeds, at the quick budget."""
+    """Per env, the final returns of each SB3 configuration that has all the evaluation seeds, at the committed
+    runs' budget (a smoke run of fewer or shorter episodes is not the table's)."""
     if not csv_path.exists():
         return {}
     scores: dict[str, dict[str, dict[int, float]]] = defaultdict(lambda: defaultdict(dict))
     with open(csv_path, newline="") as fh:
         for row in csv.DictReader(fh):
-            if int(row["total_episodes"]) == QUICK_EPISODES and int(row["seed"]) in EVAL_SEEDS:
+            budget = (int(row["total_episodes"]), int(row["max_steps"]))
+            if budget == committed_budget(row["env"]) and int(row["seed"]) in EVAL_SEEDS:
                 scores[row["env"]][row["agent"]][int(row["seed"])] = float(row["final_eval_return"])
     return {
         env: {
