@@ -57,7 +57,7 @@ ENVS = {
 def _configs(system: str) -> dict[str, PlannerSettings | str]:
     """Named configurations: ``PlannerSettings``, or ``"open_loop"`` / ``"zero"`` for the references."""
     base = DEFAULT_MPC[system]
-    configs: dict[str, PlannerSettings | str] = {"zero": "zero", "crude (issue)": CRUDE_MPC[system]}
+    configs: dict[str, PlannerSettings | str] = {"zero": "zero", "crude gradient": CRUDE_MPC[system]}
     if system == "gyre":
         configs["open_loop"] = "open_loop"
         configs["gradient polish (3 Adam steps on 4 best)"] = replace(base, gradient_steps=3, refine=4)

@@ -70,7 +70,7 @@ ENV_IDS = {
 ALGOS = ("td3", "sac")
 SETTINGS = ("project", "sb3")
 CSV_NAME = "sb3_peer.csv"
-# The columns the issue asks for, then what shows the budget was the project's.
+# The table's columns, then what shows the budget was the project's.
 CSV_COLUMNS = [
     "env",
     "agent",

@@ -1,6 +1,6 @@
 """Every input a user can type gets one clear line: typed configs, impossible protocols, damaged checkpoints.
 
-The four rows of issue 11's table run as a user runs them (``python train.py ...`` in a subprocess): one
+The four rows of the bad-input table run as a user runs them (``python train.py ...`` in a subprocess): one
 ``error:`` line on stderr, exit code 2, nothing written. The cross-field rules, the checkpoint cases and the
 schemas are checked in-process.
 """

@@ -1,4 +1,4 @@
-"""Issue 19: what the policy sees as mu (transforms), the estimators, and the CLIs' bad input."""
+"""What the policy sees as mu (transforms), the estimators, and the CLIs' bad input."""
 
 from __future__ import annotations
 

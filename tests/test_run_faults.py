@@ -1,4 +1,4 @@
-"""Issue 16: a full disk loses nothing, and one writer per run folder.
+"""A full disk loses nothing, and one writer per run folder.
 
 The faults are real: the trainer runs as a user runs it (``python train.py`` in a subprocess) under a file-size
 limit (``RLIMIT_FSIZE``; Python ignores ``SIGXFSZ``, so the write that crosses the limit returns ``EFBIG``), and

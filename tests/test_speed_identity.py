@@ -1,6 +1,6 @@
 """Speed work changes no number: env rollouts and smoke runs reproduce those recorded before it.
 
-The KS/gyre envs and ``ParametricEnv`` were sped up (issue 10) while a study was running, so every
+The KS/gyre envs and ``ParametricEnv`` were sped up while a study was running, so every
 committed run must stay reproducible from its config. Recorded before the first speed edit, in
 ``tests/data/speed_identity.json``:
 

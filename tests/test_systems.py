@@ -1,4 +1,4 @@
-"""Systems by import path, and what the library knows about a system read from its class (issue 18)."""
+"""Systems by import path, and what the library knows about a system read from its class."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Issue 16: files we load cannot run code, and the machine's faults and the inputs of its table are one line.
+"""Files we load cannot run code, and the machine's faults and the inputs of its table are one line.
 
 A crafted pickle payload in ``actor.pt`` or ``checkpoint.pt`` is refused by every reader (the library, the three
 command lines) before any of its objects is built: the marker file its ``__reduce__`` would create never appears.

@@ -1,5 +1,5 @@
 # @package _global_
-# Equal learning in bfloat16 (issue 20): hyperl and hyperl_sac with precision=bf16 on the parametric tasks,
+# Equal learning in bfloat16: hyperl and hyperl_sac with precision=bf16 on the parametric tasks,
 # 2 tasks x 2 agents x 5 seeds on the quick protocol, next to the committed float32 runs of conf/study/param.yaml
 # and conf/study/sac.yaml: the same seeds, protocol, evaluation episodes and collection mode (those runs predate
 # collector.reset_at_each_iter and reset every env at each iteration), in a study folder of their own,

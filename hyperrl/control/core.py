@@ -53,7 +53,7 @@ def default_mpc(env_cls: type[ParametricEnv]) -> PlannerSettings:
 
 # The library's own systems' MPC defaults by short name, read from their planning models.
 DEFAULT_MPC: dict[str, PlannerSettings] = {name: default_mpc(cls) for name, cls in SYSTEMS.items()}
-# The crude gradient-only planners of the issue that asked for this module: the figures to beat.
+# Crude gradient-only planners, one per system: the figures a planner must beat.
 CRUDE_MPC: dict[str, PlannerSettings] = {
     name: PlannerSettings(**planning_model_class(cls).crude_mpc) for name, cls in SYSTEMS.items()
 }

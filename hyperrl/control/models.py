@@ -129,7 +129,7 @@ class GyreModel(TransitionModel):
         "terminal_weight": 1.0,
         "pursuit": True,
     }
-    # The crude gradient-only planner of the issue that asked for hyperrl.control: the figure to beat.
+    # A crude gradient-only planner: the figure a planner must beat.
     crude_mpc: ClassVar[dict[str, Any]] = {"horizon": 60, "iterations": 25, "replan_every": 10, "lr": 0.1}
     # The full-episode open loop is worth running here (python -m hyperrl.control --open-loop auto).
     open_loop_by_default: ClassVar[bool] = True

@@ -61,7 +61,7 @@ from hyperrl.report.tables import (
     write_csv,
 )
 
-# The names of the single-module report (issue 17 split it), first those it exported, then its other public ones.
+# The names of the former single-module report, first those it exported, then its other public ones.
 __all__ = [
     "COLUMNS",
     "PAPER_RESULTS",
