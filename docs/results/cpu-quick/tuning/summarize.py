@@ -208,10 +208,15 @@ def eval_commands(chosen: list[dict]) -> list[str]:
     return commands
 
 
+def finished_evaluation_runs(env: str, agent: str, setting: str, own: str, runs_dir: Path) -> list:
+    """The finished runs of seeds 0-4 at ``setting``: the committed ones where it is the agent's own."""
+    root = COMMITTED_RUNS / env / agent if setting == own else runs_dir / env / agent / setting
+    return [r for r in load_runs([root]) if r.finished and r.seed in EVAL_SEEDS] if root.exists() else []
+
+
 def evaluation_scores(env: str, agent: str, setting: str, own: str, runs_dir: Path) -> np.ndarray | None:
     """Final evaluation returns of seeds 0-4 at ``setting``, by seed; ``None`` until all five are finished."""
-    root = COMMITTED_RUNS / env / agent if setting == own else runs_dir / env / agent / setting
-    runs = [r for r in load_runs([root]) if r.finished and r.seed in EVAL_SEEDS] if root.exists() else []
+    runs = finished_evaluation_runs(env, agent, setting, own, runs_dir)
     if sorted(r.seed for r in runs) != list(EVAL_SEEDS):
         return None
     return np.array([r.final_eval_return for r in sorted(runs, key=lambda r: r.seed)])
@@ -223,10 +228,7 @@ def evaluation_progress(chosen: list[dict], runs_dir: Path) -> dict[str, tuple[i
     for env in grid_finished(chosen):
         changed = [c for c in chosen if c["env"] == env and c["chosen"] != c["own_setting"]]
         done = sum(
-            r.finished and r.seed in EVAL_SEEDS
-            for c in changed
-            if (runs_dir / env / c["agent"] / c["chosen"]).exists()
-            for r in load_runs([runs_dir / env / c["agent"] / c["chosen"]])
+            len(finished_evaluation_runs(env, c["agent"], c["chosen"], c["own_setting"], runs_dir)) for c in changed
         )
         progress[env] = (done, len(changed) * len(EVAL_SEEDS))
     return progress
