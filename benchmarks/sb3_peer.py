@@ -119,11 +119,6 @@ def quick_protocol(total_episodes: int | None = None, max_steps: int | None = No
     return Protocol(**protocol)
 
 
-def episode_steps(env_cfg: dict[str, Any], protocol: Protocol) -> int:
-    """The episode length of a run: the protocol's ``max_steps`` where set, else the env config's."""
-    return int(protocol.max_steps if protocol.max_steps is not None else env_cfg["max_steps"])
-
-
 def gym_env_kwargs(env_cfg: dict[str, Any], max_steps: int) -> dict[str, Any]:
     """The env config's keys as the gymnasium id's keyword arguments: the same system the trainer builds."""
     kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in env_cfg.items() if k not in ("name", "system")}
@@ -338,7 +333,7 @@ def train_seed(env_name: str, algo: str, setting_name: str, seed: int, protocol:
     import stable_baselines3
 
     env_cfg = env_config(env_name)
-    steps = episode_steps(env_cfg, protocol)
+    steps = protocol.episode_steps(env_cfg["max_steps"])
     vec_env = make_vec_env(env_name, env_cfg, protocol.n_envs, steps)
     model = build_model(algo, vec_env, seed, protocol, steps, setting_for(algo, setting_name, agent_config(algo)))
     label = model_label(algo, model)
@@ -493,11 +488,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ImportError:
         fail("the table's IQM needs rliable: pip install -e '.[report]'")
     protocol = quick_protocol(args.total_episodes, args.max_steps)
-    env_cfg = env_config(args.env)
+    steps = protocol.episode_steps(env_config(args.env)["max_steps"])
     try:
-        protocol.validate(
-            episode_steps=episode_steps(env_cfg, protocol), policy_delay=agent_config(args.algo).get("policy_delay")
-        )
+        protocol.validate(episode_steps=steps, policy_delay=agent_config(args.algo).get("policy_delay"))
         check_output_folder(args.out)
         csv_path = args.out / CSV_NAME
         done = {(*run_key(row), row["seed"]): row for row in read_rows(csv_path)}
@@ -513,7 +506,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "algo": args.algo,
             "setting": args.setting,
             "total_episodes": protocol.total_episodes,
-            "max_steps": episode_steps(env_cfg, protocol),
+            "max_steps": steps,
         }
     )
     rows = []

@@ -57,6 +57,15 @@ class Protocol:
         """Collections of ``n_envs`` random-action episodes: the warm-up rounded up to whole collections."""
         return math.ceil(self.warmup_episodes / self.n_envs)
 
+    def episode_steps(self, env_max_steps: int) -> int:
+        """The episode length of a run under this protocol: its ``max_steps`` where set, else the env's.
+
+        Example:
+            >>> Protocol().episode_steps(800), Protocol(max_steps=12).episode_steps(800)
+            (800, 12)
+        """
+        return int(self.max_steps if self.max_steps is not None else env_max_steps)
+
     def planned_updates(self) -> int:
         """Gradient updates of a run whose episodes all last the full length (goals reached early change it)."""
         iterations = math.ceil(self.total_episodes / self.n_envs)

@@ -39,6 +39,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
 
+from hyperrl.protocol import Protocol  # noqa: E402
 from hyperrl.report.runs import agent_sort_key, load_runs  # noqa: E402
 from hyperrl.report.statistics import MIN_SEEDS, iqm_with_interval, probability_of_improvement  # noqa: E402
 
@@ -248,7 +249,8 @@ def _improvement(leader: np.ndarray | None, other: np.ndarray, key: str) -> tupl
 def committed_budget(env: str) -> tuple[int, int]:
     """The training episodes and the episode length of the committed runs of ``env`` (hyperl's seed 0)."""
     config = OmegaConf.load(COMMITTED_RUNS / env / "hyperl" / "seed0" / "config.yaml")
-    return config.protocol.total_episodes, config.protocol.max_steps or config.env.max_steps
+    protocol = Protocol(**OmegaConf.to_container(config.protocol))
+    return protocol.total_episodes, protocol.episode_steps(config.env.max_steps)
 
 
 def sb3_rows(csv_path: Path) -> dict[str, dict[str, np.ndarray]]:
