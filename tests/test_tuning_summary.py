@@ -113,3 +113,39 @@ def test_sb3_rows_keep_full_budget_configurations_with_every_evaluation_seed(tmp
     peers = summary.sb3_rows(path)
     assert list(peers["gyre_param"]) == ["SB3 TD3"]
     np.testing.assert_array_equal(peers["gyre_param"]["SB3 TD3"], [0.0, -1, -2, -3, -4])
+
+
+def test_an_edge_setting_is_set_beside_the_grid_winner_and_evaluated_only_where_it_beats_it(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    own = {a: summary.OWN_SETTING[f] for a, f in summary.FAMILY.items()}
+    chosen = [{"env": "ks_param", "agent": a, "chosen": own[a], "chosen_iqm": -100.0} for a in own]
+    edge_grid = [
+        {**grid_row("ks_param", "td3", "lr3e-3_w-own", -50.0), "final_returns": "-40 -50 -60", "low": -60, "high": -40},
+        {
+            **grid_row("ks_param", "sac", "lr3e-3_w-own", -500.0),
+            "final_returns": "-400 -500 -600",
+            "low": -600,
+            "high": -400,
+        },
+        {**grid_row("ks_param", "sac", "lr3e-3_w400-300", -1.0, seeds=2), "final_returns": "-1 -1"},  # running
+    ]
+    scores = {
+        "hyperl": np.array([-10.0, -11, -12, -13, -14]),
+        "hyperl_sac": np.array([-60.0, -61, -62, -63, -64]),
+        "td3": np.array([-30.0, -31, -32, -33, -34]),  # seeds 0-4 of td3 at 3e-3
+        "sac": np.array([-1.0, -1, -1, -1, -1]),  # never asked for: sac's edge setting loses to its winner
+    }
+    monkeypatch.setattr(summary, "evaluation_scores", lambda env, agent, setting, own, runs: scores[agent])
+    td3, sac = summary.edge_rows(edge_grid, chosen, Path("runs"), Path("edge"))
+    assert td3["beats_winner"] and td3["eval_iqm"] == pytest.approx(-32.0)
+    assert (td3["p_hyperl_eval"], td3["p_hyperl_sac_eval"]) == (1.0, 0.0)
+    assert not sac["beats_winner"] and "eval_iqm" not in sac
+    markdown = summary.edge_markdown([td3, sac])
+    assert (
+        "| td3 | lr3e-3_w-own | -40 -50 -60 | -50.0 [-60.0, -40.0] | lr3e-4_w-own | -100.0 | yes | -32.0 [" in markdown
+    )
+    assert (
+        "| ks_param | sac | lr3e-3_w-own | -400 -500 -600 | -500.0 [-600.0, -400.0] | lr3e-4_w-own | -100.0 | no "
+        "| — | — | — |" in markdown
+    )

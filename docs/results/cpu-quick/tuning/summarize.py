@@ -18,6 +18,11 @@ runs in ``tuned.md``):
   ``sb3/sb3_peer.csv`` (``benchmarks/sb3_peer.py``) that hold all five seeds, against the tuned hyperl and
   hyperl_sac.
 
+- ``edge/edge.md``, where ``edge/runs`` holds runs past the grid's edge (the MLP agents at 3e-3 on ks_param):
+  each finished edge setting's IQM on the tuning seeds beside its agent's grid winner, and, for an edge setting
+  that beats the winner and has seeds 0-4, its evaluation IQM and P(hyperl > agent), P(hyperl_sac > agent)
+  against the tuned leaders. The selection itself stays the grid's.
+
 ``--commands`` prints the training commands (Hydra overrides, to which ``-m`` is appended) of the chosen
 settings on the evaluation seeds 0-4 that the committed runs do not already hold.
 """
@@ -314,6 +319,48 @@ def comparison_rows(chosen: list[dict], runs_dir: Path, peers: dict[str, dict[st
     return rows
 
 
+def edge_rows(edge_grid: list[dict], chosen: list[dict], runs_dir: Path, edge_dir: Path) -> list[dict]:
+    """Each finished setting past the grid's edge against its agent's grid winner, on the tuning seeds; where it
+    beats the winner and its seeds 0-4 are finished, their IQM and the tuned leaders' P against them."""
+    winners = {(c["env"], c["agent"]): c for c in chosen}
+    rows = []
+    for edge in (r for r in edge_grid if r["seeds"] == len(TUNING_SEEDS) and (r["env"], r["agent"]) in winners):
+        winner = winners[(edge["env"], edge["agent"])]
+        row = {**edge, "winner": winner["chosen"], "winner_iqm": winner["chosen_iqm"]}
+        row["beats_winner"] = edge["iqm"] > winner["chosen_iqm"]
+        scores = evaluation_scores(edge["env"], edge["agent"], edge["setting"], "", edge_dir)
+        if row["beats_winner"] and scores is not None:
+            key = f"{edge['env']}/{edge['agent']}/{edge['setting']}"
+            _put(row, "eval_iqm", _iqm(scores, key))
+            for leader in LEADERS:
+                own = OWN_SETTING[FAMILY[leader]]
+                setting = winners[(edge["env"], leader)]["chosen"]
+                leading = evaluation_scores(edge["env"], leader, setting, own, runs_dir)
+                _put(row, f"p_{leader}_eval", _improvement(leading, scores, f"{leader}/{setting}/{key}"))
+        rows.append(row)
+    return rows
+
+
+def edge_markdown(rows: list[dict]) -> str:
+    lines = [
+        "IQM of the final evaluation (100 episodes) with its 95% interval: on the tuning seeds 100-102 beside the "
+        "agent's grid winner; on the evaluation seeds 0-4 where the edge setting beats the winner, with P against "
+        "the tuned hyperl and hyperl_sac.",
+        "",
+        "| env | agent | setting | tuning seeds: final returns | IQM | grid winner | its IQM | beats it | "
+        "seeds 0-4: IQM | P(hyperl > agent) | P(hyperl_sac > agent) |",
+        "|---|---|---|---|---:|---|---:|---|---:|---:|---:|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['env']} | {r['agent']} | {r['setting']} | {r['final_returns']} "
+            f"| {r['iqm']:.1f} [{r['low']:.1f}, {r['high']:.1f}] "
+            f"| {r['winner']} | {r['winner_iqm']:.1f} | {'yes' if r['beats_winner'] else 'no'} "
+            f"| {_cell(r, 'eval_iqm', 1)} | {_cell(r, 'p_hyperl_eval')} | {_cell(r, 'p_hyperl_sac_eval')} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def _cell(row: dict, name: str, digits: int = 2) -> str:
     point = row.get(name, math.nan)
     if math.isnan(point):
@@ -364,6 +411,7 @@ def main() -> None:
     parser.add_argument("--runs", type=Path, default=HERE / "runs")
     parser.add_argument("--out", type=Path, default=HERE)
     parser.add_argument("--sb3", type=Path, default=HERE / "sb3" / "sb3_peer.csv", help="benchmarks/sb3_peer.py's rows")
+    parser.add_argument("--edge", type=Path, default=HERE / "edge" / "runs", help="runs past the grid's edge")
     parser.add_argument("--commands", action="store_true", help="print the evaluation-seed commands and stop")
     args = parser.parse_args()
     rows = grid_rows(args.runs)
@@ -384,6 +432,9 @@ def main() -> None:
     write_csv(args.out / "tuned.csv", compared)
     progress = evaluation_progress(finished_choices, args.runs)
     (args.out / "tuned.md").write_text(comparison_markdown(compared, chosen, rows, progress))
+    edge = edge_rows(grid_rows(args.edge), finished_choices, args.runs, args.edge) if args.edge.exists() else []
+    if edge:
+        (args.edge.parent / "edge.md").write_text(edge_markdown(edge))
 
 
 if __name__ == "__main__":
