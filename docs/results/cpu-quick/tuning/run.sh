@@ -5,8 +5,8 @@
 #   eval     the chosen setting of each agent on the evaluation seeds 0-4, where the committed runs lack it
 #   sb3      the Stable-Baselines3 peer rows (benchmarks/sb3_peer.py) on seeds 0-4: TD3 at the project's setting
 #            and at SB3's defaults, SAC at the project's (= SB3's) setting; needs pip install -e '.[sb3]'
-#   edge     past the grid's edge: td3 and sac at 3e-3 on ks_param's tuning seeds, into edge/runs (their winners
-#            sit at the grid's largest rate, 1e-3)
+#   edge     past the grid's edge: td3 and sac at 3e-3 on the tuning seeds, into edge/runs (their winners sit
+#            at the grid's largest rate, 1e-3)
 #   summary  grid.csv, grid.md, selection.csv, the sensitivity figures, tuned.md, tuned.csv and edge/edge.md
 #            (summarize.py)
 # N_JOBS=2 runs two runs at once (one torch thread each). Resumable at run granularity: a finished run is
@@ -38,8 +38,10 @@ for stage in $STAGES; do
         done
       done ;;
     edge)
-      python train.py +study=tuning env=ks_param agent=td3,sac tune_lr=lr3e-3 tune_width=w-own,w400-300 \
-        seed=100,101,102 hydra.sweep.dir=$HERE/edge/runs hydra.launcher.n_jobs=$N_JOBS -m ;;
+      for env in $ENVS; do
+        python train.py +study=tuning env=$env agent=td3,sac tune_lr=lr3e-3 tune_width=w-own,w400-300 \
+          seed=100,101,102 hydra.sweep.dir=$HERE/edge/runs hydra.launcher.n_jobs=$N_JOBS -m
+      done ;;
     summary)
       python $HERE/summarize.py ;;
     *) echo "error: unknown stage $stage (grid, eval, sb3, edge, summary)" >&2; exit 2 ;;

@@ -18,7 +18,7 @@ runs in ``tuned.md``):
   ``sb3/sb3_peer.csv`` (``benchmarks/sb3_peer.py``) that hold all five seeds, against the tuned hyperl and
   hyperl_sac.
 
-- ``edge/edge.md``, where ``edge/runs`` holds runs past the grid's edge (the MLP agents at 3e-3 on ks_param):
+- ``edge/edge.md``, where ``edge/runs`` holds runs past the grid's edge (the MLP agents at 3e-3):
   each finished edge setting's IQM on the tuning seeds beside its agent's grid winner, and, for an edge setting
   that beats the winner and has seeds 0-4, its evaluation IQM and P(hyperl > agent), P(hyperl_sac > agent)
   against the tuned leaders. The selection itself stays the grid's.
