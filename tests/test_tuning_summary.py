@@ -141,6 +141,10 @@ def test_an_edge_setting_is_set_beside_the_grid_winner_and_evaluated_only_where_
     assert td3["beats_winner"] and td3["eval_iqm"] == pytest.approx(-32.0)
     assert (td3["p_hyperl_eval"], td3["p_hyperl_sac_eval"]) == (1.0, 0.0)
     assert not sac["beats_winner"] and "eval_iqm" not in sac
+    assert summary.edge_commands([td3, sac], Path("edge")) == [
+        "python train.py +study=tuning env=ks_param agent=td3 tune_lr=lr3e-3 tune_width=w-own seed=0,1,2,3,4 "
+        "hydra.sweep.dir=edge"
+    ]
     markdown = summary.edge_markdown([td3, sac])
     assert (
         "| td3 | lr3e-3_w-own | -40 -50 -60 | -50.0 [-60.0, -40.0] | lr3e-4_w-own | -100.0 | yes | -32.0 [" in markdown

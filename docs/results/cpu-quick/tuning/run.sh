@@ -6,7 +6,7 @@
 #   sb3      the Stable-Baselines3 peer rows (benchmarks/sb3_peer.py) on seeds 0-4: TD3 at the project's setting
 #            and at SB3's defaults, SAC at the project's (= SB3's) setting; needs pip install -e '.[sb3]'
 #   edge     past the grid's edge: td3 and sac at 3e-3 on the tuning seeds, into edge/runs (their winners sit
-#            at the grid's largest rate, 1e-3)
+#            at the grid's largest rate, 1e-3), then seeds 0-4 of an agent's best 3e-3 setting where it wins
 #   summary  grid.csv, grid.md, selection.csv, the sensitivity figures, tuned.md, tuned.csv and edge/edge.md
 #            (summarize.py)
 # N_JOBS=2 runs two runs at once (one torch thread each). Resumable at run granularity: a finished run is
@@ -41,6 +41,9 @@ for stage in $STAGES; do
       for env in $ENVS; do
         python train.py +study=tuning env=$env agent=td3,sac tune_lr=lr3e-3 tune_width=w-own,w400-300 \
           seed=100,101,102 hydra.sweep.dir=$HERE/edge/runs hydra.launcher.n_jobs=$N_JOBS -m
+      done
+      python $HERE/summarize.py --edge-commands | while read -r command; do
+        $command hydra.launcher.n_jobs=$N_JOBS -m < /dev/null
       done ;;
     summary)
       python $HERE/summarize.py ;;

@@ -24,7 +24,8 @@ runs in ``tuned.md``):
   against the tuned leaders. The selection itself stays the grid's.
 
 ``--commands`` prints the training commands (Hydra overrides, to which ``-m`` is appended) of the chosen
-settings on the evaluation seeds 0-4 that the committed runs do not already hold.
+settings on the evaluation seeds 0-4 that the committed runs do not already hold; ``--edge-commands`` those of
+each agent's best edge setting that beats its grid winner, into ``edge/runs``.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ import argparse
 import csv
 import functools
 import math
+import os
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -341,6 +343,23 @@ def edge_rows(edge_grid: list[dict], chosen: list[dict], runs_dir: Path, edge_di
     return rows
 
 
+def edge_commands(rows: list[dict], edge_dir: Path) -> list[str]:
+    """Per agent, the training command of seeds 0-4 at its best edge setting, where that beats its grid winner."""
+    best: dict[tuple[str, str], dict] = {}
+    for row in (r for r in rows if r["beats_winner"]):
+        key = (row["env"], row["agent"])
+        if key not in best or row["iqm"] > best[key]["iqm"]:
+            best[key] = row
+    commands = []
+    for (env, agent), row in sorted(best.items()):
+        tune_lr, tune_width = row["setting"].split("_")
+        commands.append(
+            f"python train.py +study=tuning env={env} agent={agent} tune_lr={tune_lr} tune_width={tune_width} "
+            f"seed=0,1,2,3,4 hydra.sweep.dir={edge_dir}"
+        )
+    return commands
+
+
 def edge_markdown(rows: list[dict]) -> str:
     lines = [
         "IQM of the final evaluation (100 episodes) with its 95% interval: on the tuning seeds 100-102 beside the "
@@ -413,6 +432,7 @@ def main() -> None:
     parser.add_argument("--sb3", type=Path, default=HERE / "sb3" / "sb3_peer.csv", help="benchmarks/sb3_peer.py's rows")
     parser.add_argument("--edge", type=Path, default=HERE / "edge" / "runs", help="runs past the grid's edge")
     parser.add_argument("--commands", action="store_true", help="print the evaluation-seed commands and stop")
+    parser.add_argument("--edge-commands", action="store_true", help="the same for the edge settings that win")
     args = parser.parse_args()
     rows = grid_rows(args.runs)
     chosen = selection(rows)
@@ -423,6 +443,10 @@ def main() -> None:
     tuned_tasks = grid_finished(chosen)
     finished_rows = [r for r in rows if r["env"] in tuned_tasks]
     finished_choices = [c for c in chosen if c["env"] in tuned_tasks]
+    edge = edge_rows(grid_rows(args.edge), finished_choices, args.runs, args.edge) if args.edge.exists() else []
+    if args.edge_commands:
+        print("\n".join(edge_commands(edge, Path(os.path.relpath(args.edge)))))  # train.py runs from the same folder
+        return
     args.out.mkdir(parents=True, exist_ok=True)
     write_csv(args.out / "grid.csv", finished_rows)
     write_csv(args.out / "selection.csv", finished_choices)
@@ -432,7 +456,6 @@ def main() -> None:
     write_csv(args.out / "tuned.csv", compared)
     progress = evaluation_progress(finished_choices, args.runs)
     (args.out / "tuned.md").write_text(comparison_markdown(compared, chosen, rows, progress))
-    edge = edge_rows(grid_rows(args.edge), finished_choices, args.runs, args.edge) if args.edge.exists() else []
     if edge:
         (args.edge.parent / "edge.md").write_text(edge_markdown(edge))
 
