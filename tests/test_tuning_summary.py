@@ -134,7 +134,7 @@ def test_an_edge_setting_is_set_beside_the_grid_winner_and_evaluated_only_where_
         "hyperl": np.array([-10.0, -11, -12, -13, -14]),
         "hyperl_sac": np.array([-60.0, -61, -62, -63, -64]),
         "td3": np.array([-30.0, -31, -32, -33, -34]),  # seeds 0-4 of td3 at 3e-3
-        "sac": np.array([-1.0, -1, -1, -1, -1]),  # never asked for: sac's edge setting loses to its winner
+        "sac": np.array([-1.0, -1, -1, -1, -1]),  # unused: its edge setting loses to its winner, so no seeds 0-4 row
     }
     monkeypatch.setattr(summary, "evaluation_scores", lambda env, agent, setting, own, runs: scores[agent])
     td3, sac = summary.edge_rows(edge_grid, chosen, Path("runs"), Path("edge"))
