@@ -202,18 +202,22 @@ def plot_sensitivity(rows: list[dict], out_dir: Path) -> list[Path]:
     return paths
 
 
+def evaluation_command(env: str, agent: str, setting: str) -> str:
+    """The training command of ``setting`` (``<tune_lr>_<tune_width>``) on the evaluation seeds 0-4."""
+    tune_lr, tune_width = setting.split("_")
+    return (
+        f"python train.py +study=tuning env={env} agent={agent} tune_lr={tune_lr} "
+        f"tune_width={tune_width} seed=0,1,2,3,4"
+    )
+
+
 def eval_commands(chosen: list[dict]) -> list[str]:
     """The training commands of the chosen settings that the committed runs do not hold (seeds 0-4)."""
-    commands = []
-    for c in chosen:
-        if c["chosen"] in ("pending", c["own_setting"]):
-            continue
-        tune_lr, tune_width = c["chosen"].split("_")
-        commands.append(
-            f"python train.py +study=tuning env={c['env']} agent={c['agent']} tune_lr={tune_lr} "
-            f"tune_width={tune_width} seed=0,1,2,3,4"
-        )
-    return commands
+    return [
+        evaluation_command(c["env"], c["agent"], c["chosen"])
+        for c in chosen
+        if c["chosen"] not in ("pending", c["own_setting"])
+    ]
 
 
 def finished_evaluation_runs(env: str, agent: str, setting: str, own: str, runs_dir: Path) -> list:
@@ -330,8 +334,13 @@ def edge_rows(edge_grid: list[dict], chosen: list[dict], runs_dir: Path, edge_di
         winner = winners[(edge["env"], edge["agent"])]
         row = {**edge, "winner": winner["chosen"], "winner_iqm": winner["chosen_iqm"]}
         row["beats_winner"] = edge["iqm"] > winner["chosen_iqm"]
-        scores = evaluation_scores(edge["env"], edge["agent"], edge["setting"], "", edge_dir)
-        if row["beats_winner"] and scores is not None:
+        # Only a winning edge setting has seeds 0-4; "" as its own setting: none of its runs are the committed ones.
+        scores = (
+            evaluation_scores(edge["env"], edge["agent"], edge["setting"], "", edge_dir)
+            if row["beats_winner"]
+            else None
+        )
+        if scores is not None:
             key = f"{edge['env']}/{edge['agent']}/{edge['setting']}"
             _put(row, "eval_iqm", _iqm(scores, key))
             for leader in LEADERS:
@@ -350,14 +359,10 @@ def edge_commands(rows: list[dict], edge_dir: Path) -> list[str]:
         key = (row["env"], row["agent"])
         if key not in best or row["iqm"] > best[key]["iqm"]:
             best[key] = row
-    commands = []
-    for (env, agent), row in sorted(best.items()):
-        tune_lr, tune_width = row["setting"].split("_")
-        commands.append(
-            f"python train.py +study=tuning env={env} agent={agent} tune_lr={tune_lr} tune_width={tune_width} "
-            f"seed=0,1,2,3,4 hydra.sweep.dir={edge_dir}"
-        )
-    return commands
+    return [
+        f"{evaluation_command(env, agent, row['setting'])} hydra.sweep.dir={edge_dir}"
+        for (env, agent), row in sorted(best.items())
+    ]
 
 
 def edge_markdown(rows: list[dict]) -> str:
