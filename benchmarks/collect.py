@@ -1,6 +1,6 @@
 """Collection throughput: the training ``Collector`` against a bare ``env.step`` loop, per agent and ``n_envs``.
 
-The collector is the trainer's (``hyperrl.trainer.make_collector``): the bare env,
+The collector is the trainer's (``hyperrl.training.collection.make_collector``): the bare env,
 the agent's ``exploration_policy`` (``hyperrl.agents.build_agent``, the agent's default widths, i.e.
 the paper's), ``frames_per_batch = n_envs * max_steps`` and conf/config.yaml's
 ``collector.reset_at_each_iter`` (``--other-mode`` also times the other one): one collection is
@@ -40,11 +40,11 @@ from omegaconf import OmegaConf
 from torchrl.collectors import Collector
 
 from hyperrl.agents import AGENTS, build_agent
-from hyperrl.cli import OneLineArgumentParser
+from hyperrl.common.cli import OneLineArgumentParser
 from hyperrl.envs import make_env
 from hyperrl.envs.base import ParametricEnv
 from hyperrl.nets.precision import PRECISIONS
-from hyperrl.trainer import make_collector, reset_if_mid_episode
+from hyperrl.training.collection import make_collector, reset_if_mid_episode
 
 CONF = Path(__file__).resolve().parents[1] / "conf" / "env"
 # What ``python train.py`` collects with (``collector.reset_at_each_iter`` in conf/config.yaml).

@@ -36,7 +36,7 @@ from collections.abc import Callable
 
 import torch
 
-from hyperrl.cli import OneLineArgumentParser
+from hyperrl.common.cli import OneLineArgumentParser
 from hyperrl.dynamics import KSSolver
 
 

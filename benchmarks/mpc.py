@@ -28,7 +28,7 @@ import torch
 
 from hyperrl.control import CRUDE_MPC, DEFAULT_MPC, PlannerSettings, mpc, open_loop, replay, start_state
 from hyperrl.envs import make_env
-from hyperrl.evaluation import rollout_returns
+from hyperrl.envs.rollouts import rollout_returns
 
 ENVS = {
     "gyre_param": {

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from hyperrl.cli import OneLineArgumentParser
+from hyperrl.common.cli import OneLineArgumentParser
 
 PAPER = Path(__file__).resolve().parents[1] / "conf" / "protocol" / "paper.yaml"
 PAPER_AGENTS = {"hyperl": "hyperl", "td3": "td3", "td3_huber": "td3", "td3_2layers": "td3", "td3_nomu": "td3"}

@@ -5,7 +5,7 @@ nothing but ``nn.Module``, ``copy.deepcopy`` targets, ``torch.optim.Adam`` and `
 updates, but for the *same* ``nn.Module`` classes that ``hyperrl.agents.build_agent`` wraps
 (:class:`~hyperrl.nets.HyperActor` / :class:`~hyperrl.nets.HyperCritic` or
 :class:`~hyperrl.nets.MLPActor` / :class:`~hyperrl.nets.MLPCritic`). Only the update machinery
-differs from ``hyperrl.trainer._update`` (TensorDict + ``TD3Loss`` + ``SoftUpdate``):
+differs from ``hyperrl.agents.base.Agent.update`` (TensorDict + ``TD3Loss`` + ``SoftUpdate``):
 
 - critic: ``y = r + gamma (1 - terminated) min(Q1'(s', a'), Q2'(s', a'))`` with
   ``a' = clamp(pi'(s') + clamp(N(0, policy_noise), -noise_clip, noise_clip), low, high)``;
@@ -53,7 +53,7 @@ def make_networks(
 
 
 def batch_tensors(batch: TensorDictBase) -> dict[str, torch.Tensor]:
-    """The plain tensors of a replay batch with ``hyperrl.trainer.BUFFER_KEYS``."""
+    """The plain tensors of a replay batch with ``hyperrl.training.train.BUFFER_KEYS``."""
     return {
         "observation": batch["observation"],
         "params": batch["params"],

@@ -49,14 +49,15 @@ import torch
 from omegaconf import OmegaConf
 from tensordict.nn import TensorDictModule
 
-from hyperrl.cli import OneLineArgumentParser, UsageError, check_output_folder, fail
+from hyperrl.common.cli import OneLineArgumentParser, check_output_folder
+from hyperrl.common.errors import ConfigError, fail
+from hyperrl.common.machine import machine_record
 from hyperrl.envs import make_env
 from hyperrl.envs.base import ParametricEnv
 from hyperrl.envs.gymnasium_env import GYM_IDS, register_gymnasium_envs
-from hyperrl.evaluation import eval_seed, evaluate
-from hyperrl.loggers import ProgressBar
-from hyperrl.machine import machine_record
-from hyperrl.protocol import ConfigError, Protocol
+from hyperrl.evaluation.rollouts import eval_seed, evaluate
+from hyperrl.training.loggers import ProgressBar
+from hyperrl.training.protocol import Protocol
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 PROTOCOL = "quick"
@@ -382,7 +383,7 @@ def read_rows(path: Path) -> list[dict[str, str]]:
     with open(path, newline="") as fh:
         reader = csv.DictReader(fh)
         if reader.fieldnames != CSV_COLUMNS:
-            raise UsageError(
+            raise ConfigError(
                 f"{path} has other columns than this script writes ({reader.fieldnames}); use another --out"
             )
         return [row for row in reader if row.get("torch_threads")]  # a torn last line is no row
@@ -491,12 +492,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     steps = protocol.episode_steps(env_config(args.env)["max_steps"])
     try:
         protocol.validate(episode_steps=steps, policy_delay=agent_config(args.algo).get("policy_delay"))
+    except ConfigError as err:
+        fail(f"the budget (--total-episodes {args.total_episodes}, --max-steps {args.max_steps}): {err}")
+    try:
         check_output_folder(args.out)
         csv_path = args.out / CSV_NAME
         done = {(*run_key(row), row["seed"]): row for row in read_rows(csv_path)}
     except ConfigError as err:
-        fail(f"the budget (--total-episodes {args.total_episodes}, --max-steps {args.max_steps}): {err}")
-    except UsageError as err:
         fail(str(err))
     torch.set_num_threads(args.threads)
     args.out.mkdir(parents=True, exist_ok=True)

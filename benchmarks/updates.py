@@ -3,7 +3,7 @@
 For each agent of :data:`hyperrl.agents.AGENTS` on the gyre dimensions (obs 3, params 4, action 2) and
 the KS dimensions (obs 8, params 2, action 8), this times
 
-- ``hyperrl``: the project's own update, ``hyperrl.trainer._update(agent, agent.optimizers(), batch,
+- ``hyperrl``: the project's own update, ``hyperrl.agents.base.Agent.update(agent, agent.optimizers(), batch,
   update_actor)`` (TensorDict + ``TD3Loss`` + ``SoftUpdate``), and
 - plain torch: ``benchmarks/plain_td3.py``, Fujimoto-style TD3 in plain PyTorch for the *same*
   ``nn.Module`` classes, started from copies of the agent's weights,
@@ -85,7 +85,7 @@ from hyperrl.envs import GyreEnv, KSEnv  # noqa: E402
 from hyperrl.envs.base import ParametricEnv  # noqa: E402
 from hyperrl.nets.hyper import PAPER_EMBEDDING, HyperMainNet  # noqa: E402
 from hyperrl.nets.precision import PRECISIONS, precision_scope  # noqa: E402
-from hyperrl.trainer import BUFFER_KEYS, _update  # noqa: E402
+from hyperrl.training.collection import BUFFER_KEYS  # noqa: E402
 
 SYSTEMS = ("gyre", "ks")
 ADAM: dict[str, dict[str, bool]] = {"default": {}, "foreach": {"foreach": True}, "fused": {"fused": True}}
@@ -180,7 +180,7 @@ def hyperrl_cycle(
 
     def cycle() -> None:
         for k in range(1, delay + 1):
-            _update(agent, optimizers, batch, k % delay == 0)
+            agent.update(optimizers, batch, k % delay == 0)
 
     return cycle
 
@@ -380,7 +380,7 @@ def check_equivalence(
 
 # ---------------------------------------------------------------------------- profile / breakdown
 def phase_times_hyperrl(agent: Agent, optimizers: Sequence[torch.optim.Optimizer], batch: TensorDictBase) -> dict:
-    """Seconds per phase of one actor update of ``hyperrl.trainer._update`` (same calls, timed)."""
+    """Seconds per phase of one actor update of ``hyperrl.agents.base.Agent.update`` (same calls, timed)."""
     actor_opt, critic_opt = optimizers
     t = [time.perf_counter()]
     loss, _ = agent.loss.value_loss(batch)

@@ -29,6 +29,7 @@ logger:
 
 hydra:
   job:
+    name: train       # the job's log is train.log, whichever entry point (hyperrl-train, python train.py) ran it
     chdir: false
     config:
       override_dirname:  # a sweep's other keys name a folder level, so that no two of its jobs share a folder

@@ -44,7 +44,9 @@ release = "0.1.0"
 
 # myst_nb is myst_parser plus notebooks: it parses the .md pages as before (the myst_* settings below carry over)
 # and the .ipynb pages.
-extensions = ["myst_nb", "sphinx.ext.autodoc", "sphinx.ext.napoleon"]
+extensions = ["myst_nb", "sphinx.ext.autodoc", "sphinx.ext.napoleon", "sphinxcontrib.mermaid"]
+# A ```mermaid block is a diagram both here and on the code host (docs/architecture.md).
+myst_fence_as_directive = ["mermaid"]
 source_suffix = {".md": "myst-nb", ".ipynb": "myst-nb"}
 # The notebooks' pages show their committed outputs (python notebooks/execute.py makes them); a docs build never
 # runs them, so it needs no kernel and takes no minutes of training or rollouts.

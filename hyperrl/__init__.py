@@ -20,7 +20,7 @@ __all__ = ["__version__", "load_policy"]
 def __getattr__(name: str) -> Any:
     # Loaded on first use: the policy file needs the agents and nets, which plain env users do not.
     if name == "load_policy":
-        from hyperrl.policy import load_policy
+        from hyperrl.agents.policy import load_policy
 
         return load_policy
     raise AttributeError(f"module 'hyperrl' has no attribute {name!r}")

@@ -24,9 +24,9 @@ from pathlib import Path
 
 import torch
 
-import hyperrl.evaluation
-import hyperrl.persistence as persistence
-import hyperrl.trainer as trainer
+import hyperrl.training.persistence as persistence
+import hyperrl.training.run as training_run
+from hyperrl.common.run_folder import CHECKPOINT_FILE
 from hyperrl.envs import GyreEnv, KSEnv
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -63,7 +63,7 @@ def wrap_step(cls: type) -> None:
     cls._step = _step
 
 
-real_evaluate = trainer.evaluate
+real_evaluate = training_run.evaluate
 
 
 def evaluate(*args, **kwargs):
@@ -116,15 +116,14 @@ def replace(src, dst, *args, **kwargs):
     if str(src).endswith(".tmp") and event("replace"):
         die()
     real_replace(src, dst, *args, **kwargs)
-    if Path(dst).name == persistence.CHECKPOINT:
+    if Path(dst).name == CHECKPOINT_FILE:
         state["checkpoints"] += 1
 
 
 if __name__ == "__main__":
     for env_cls in (GyreEnv, KSEnv):
         wrap_step(env_cls)
-    trainer.evaluate = evaluate
-    hyperrl.evaluation.evaluate = evaluate
+    training_run.evaluate = evaluate
     torch.optim.Adam.step = adam_step
     persistence.MetricsCSV.append = append
     torch.save = save

@@ -7,7 +7,7 @@ from pathlib import Path
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 
-import hyperrl.config_schema  # noqa: F401  (registers the schemas that conf/config.yaml names)
+import hyperrl.training.config_schema  # noqa: F401  (registers the schemas that conf/config.yaml names)
 
 ROOT = Path(__file__).resolve().parents[1]
 

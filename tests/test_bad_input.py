@@ -22,12 +22,16 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 from smoke_config import ROOT, make_cfg
 
-import hyperrl.trainer as trainer
 from hyperrl.agents import AGENTS, AgentConfig
-from hyperrl.config_schema import ENV_SCHEMAS, TRAINER_SET_ENV_ARGS, AgentSchema, ProtocolSchema, one_line
+from hyperrl.agents.policy import CHECKPOINT_VERSION
+from hyperrl.common.errors import ConfigError
 from hyperrl.envs import SYSTEMS
+from hyperrl.envs.factory import TRAINER_SET_ENV_ARGS
 from hyperrl.report import main as report_main
-from hyperrl.trainer import CHECKPOINT_VERSION, ConfigError, Protocol, load_checkpoint, train
+from hyperrl.training.config_schema import ENV_SCHEMAS, AgentSchema, ProtocolSchema, one_line
+from hyperrl.training.persistence import load_checkpoint, same_run
+from hyperrl.training.protocol import Protocol
+from hyperrl.training.train import train
 
 CONF = ROOT / "conf"
 
@@ -252,7 +256,7 @@ def damage(checkpoint: Path, how: str) -> None:
         ("empty", "is empty"),
         ("garbage", "is damaged or truncated"),
         ("another version", f"is in checkpoint format {CHECKPOINT_VERSION + 1}, this trainer reads format"),
-        ("not a checkpoint", "is not a checkpoint written by hyperrl.trainer.train"),
+        ("not a checkpoint", "is not a checkpoint written by hyperrl.training"),
     ],
 )
 @pytest.mark.parametrize("resume", ["true", "auto"])
@@ -354,7 +358,7 @@ def test_committed_runs_still_match_their_composed_config():
             overrides = [f"env={previous['env']['name']}", f"agent={previous['agent']['name']}"]
             overrides += [f"protocol={previous['protocol']['name']}", f"seed={previous['seed']}"]
             overrides += [f"precision={previous.get('precision', 'fp32')}"]
-            assert trainer._same_run(previous, _plain(compose("config", overrides=overrides))), path
+            assert same_run(previous, _plain(compose("config", overrides=overrides))), path
 
 
 # ---------------------------------------------------------------------------- python -m hyperrl.report

@@ -21,6 +21,7 @@ from scipy.optimize import minimize
 from tensordict import TensorDict
 
 from hyperrl.agents import AGENTS, build_actor
+from hyperrl.agents.policy import policy_record, save_policy
 from hyperrl.control import (
     CRUDE_MPC,
     horizon_return,
@@ -31,10 +32,9 @@ from hyperrl.control import (
     replay,
     start_state,
 )
-from hyperrl.control.__main__ import main
+from hyperrl.control.command import main
 from hyperrl.envs import GyreEnv, KSEnv, make_env
-from hyperrl.evaluation import rollout_returns
-from hyperrl.policy import policy_record, save_policy
+from hyperrl.envs.rollouts import rollout_returns
 
 GYRE_PARAM = {
     "name": "gyre_param",
@@ -321,7 +321,7 @@ def test_cli_bad_input_is_one_line(tmp_path, capsys):
     out = tmp_path / "out"
     empty = tmp_path / "empty"
     empty.mkdir()
-    assert "no finished runs" in _one_line_error(capsys, [str(empty), "--episodes", "2", "--out", str(out)])
+    assert "holds no run" in _one_line_error(capsys, [str(empty), "--episodes", "2", "--out", str(out)])
     _save_run(tmp_path / "a" / "gyre", "td3", GYRE_PARAM, 0)
     _save_run(tmp_path / "a" / "ks", "td3", KS_PARAM, 0)
     err = _one_line_error(capsys, [str(tmp_path / "a"), "--episodes", "2", "--out", str(out)])

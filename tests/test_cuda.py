@@ -17,7 +17,7 @@ import torch
 from smoke_config import make_cfg
 from test_train_resume import killed_after_checkpoints
 
-import hyperrl.trainer as trainer
+import hyperrl.training.train as trainer
 from hyperrl.agents import build_agent
 from hyperrl.envs import GyreEnv, KSEnv
 
@@ -73,7 +73,7 @@ def test_agent_acts_and_updates_on_the_device(name):
     assert batch["action"].device.type == DEVICE.type
     before = [p.detach().clone() for p in agent.loss.parameters()]
     optimizers = agent.optimizers()
-    trainer._update(agent, optimizers, batch, update_actor=True)
+    agent.update(optimizers, batch, update_actor=True)
     after = list(agent.loss.parameters())
     assert all(p.device.type == DEVICE.type for p in after)
     assert any(not torch.equal(a, b) for a, b in zip(after, before, strict=True)), "the update changed nothing"

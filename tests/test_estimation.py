@@ -13,6 +13,7 @@ from tensordict import TensorDict
 from torchrl.envs import TransformedEnv
 
 from hyperrl.envs import make_env
+from hyperrl.envs.rollouts import rollout_from
 from hyperrl.estimation import (
     EstimatedParams,
     NoisyParams,
@@ -22,7 +23,7 @@ from hyperrl.estimation import (
 )
 from hyperrl.estimation.base import window_tensordict
 from hyperrl.estimation.learned import simulate_windows
-from hyperrl.evaluation import evaluate_grid, rollout_from
+from hyperrl.evaluation.maps import evaluate_grid
 
 OMEGA = [0.6283185307179586, 3.141592653589793]
 GYRE = {"name": "gyre_param", "system": "gyre", "A_range": [0.1, 0.4], "omega_range": OMEGA, "max_steps": 40}
@@ -210,14 +211,15 @@ EPISODE = "longer than an episode of gyre_param"
     ],
 )  # fmt: skip
 def test_estimation_bad_input_is_one_line_before_any_work(tmp_path, monkeypatch, capsys, args, message):
-    import hyperrl.estimation.__main__ as cli
+    import hyperrl.estimation.command as cli
+    import hyperrl.estimation.robustness as robustness
     from hyperrl.estimation import LearnedEstimator
 
     def no_work(*_args, **_kwargs):
         raise AssertionError("the command started its work on bad input")
 
-    for name in ("fit_estimator", "simulate_windows", "rollout_from"):
-        monkeypatch.setattr(cli, name, no_work)
+    for module, name in ((cli, "fit_estimator"), (cli, "simulate_windows"), (robustness, "rollout_from")):
+        monkeypatch.setattr(module, name, no_work)
     (tmp_path / "a_file").write_text("x")
     (tmp_path / "broken.yaml").write_text("system: [unclosed\n")
     for name, text in (("damaged", None), ("broken_config", "env: [unclosed\n")):
@@ -240,7 +242,7 @@ def test_estimation_bad_input_is_one_line_before_any_work(tmp_path, monkeypatch,
 
 
 def test_robustness_writes_its_table_and_measures_only_what_it_lacks(tmp_path):
-    from hyperrl.estimation.__main__ import RETURNS_FILE, main
+    from hyperrl.estimation.command import RETURNS_FILE, main
 
     runs = ROOT / "docs/results/cpu-quick/runs/gyre_param"
     common = ["--out", str(tmp_path), "--episodes", "4", "--max-steps", "30", "--sigmas", "0", "0.1"]
@@ -264,7 +266,7 @@ def test_robustness_writes_its_table_and_measures_only_what_it_lacks(tmp_path):
 
 
 def test_agent_label_names_precision_and_two_stage_runs():
-    from hyperrl.protocol import agent_label
+    from hyperrl.common.run_folder import agent_label
 
     agent = {"agent": {"name": "hyperl"}}
     assert agent_label(agent) == "hyperl"

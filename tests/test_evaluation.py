@@ -15,10 +15,10 @@ from omegaconf import OmegaConf
 from smoke_config import ROOT, make_cfg
 from tensordict import TensorDict
 
-from hyperrl import load_policy
-from hyperrl.evaluation import evaluate_grid, evaluate_run
-from hyperrl.policy import read_policy_record
-from hyperrl.trainer import train
+from hyperrl.agents.policy import load_policy, read_policy_record
+from hyperrl.evaluation.maps import evaluate_grid
+from hyperrl.evaluation.rollouts import evaluate_run
+from hyperrl.training.train import train
 
 GYRE_CFG = {"name": "gyre_param", "system": "gyre", "A_range": [0.1, 0.4], "omega_range": [0.6, 3.1]}
 

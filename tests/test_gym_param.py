@@ -22,11 +22,11 @@ from smoke_config import ROOT, make_cfg
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
-from hyperrl.config_schema import check_env_config
 from hyperrl.envs import make_env, resolve_system
 from hyperrl.envs.gym_appliers import mujoco_warnings_logged
 from hyperrl.envs.gym_param import SEED_LIMIT, GymParamEnv
-from hyperrl.trainer import train
+from hyperrl.training.config_schema import check_env_config
+from hyperrl.training.train import train
 
 HERE = Path(__file__).resolve().parent
 PENDULUM = yaml.safe_load((ROOT / "conf/env/pendulum_param.yaml").read_text())
@@ -139,6 +139,38 @@ def test_per_row_seeds_partial_resets_and_replays():
         env.reset(TensorDict({"params": params, "state": torch.full((4, 1), 0.5)}, [4]))
 
 
+def test_a_resets_output_carries_its_seed_as_state_and_replays_its_episode():
+    env = pendulum(batch=3)
+    start = env.reset()
+    seeds = start["state"]
+    assert seeds.shape == (3, 1) and ((seeds >= 0) & (seeds < SEED_LIMIT) & (seeds == seeds.round())).all()
+    actions = torch.rand(20, 3, 1, generator=torch.Generator().manual_seed(1)) * 2 - 1
+    first, again, fresh = (steps(e, e.reset(start.clone()), actions) for e in (env, env, pendulum(batch=3, seed=7)))
+    assert torch.equal(first, again) and torch.equal(first, fresh)
+    rollout = env.rollout(40, break_when_any_done=False)  # the state rides along; a new seed at the next episode
+    state = rollout["state"][..., 0]
+    assert (state[:, :20] == state[:, :1]).all() and (state[:, 20:] == state[:, 20:21]).all()
+    assert (state[:, 0] != state[:, 20]).all()
+    assert torch.equal(rollout["next", "state"][:, :19], rollout["state"][:, 1:20])
+
+
+def test_a_torch_policy_whose_action_keeps_its_graph_rolls_out():
+    from tensordict.nn import TensorDictModule
+
+    class Actor(torch.nn.Module):
+        def __init__(self, env: GymParamEnv) -> None:
+            super().__init__()
+            self.linear = torch.nn.Linear(env.obs_dim + env.params_dim, env.action_dim)
+
+        def forward(self, observation: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
+            return torch.tanh(self.linear(torch.cat([observation, params], dim=-1)))
+
+    env = make_env({**PENDULUM, "max_steps": 8}, batch_size=2, seed=0)
+    policy = TensorDictModule(Actor(env), in_keys=["observation", "params"], out_keys=["action"])
+    rollout = env.rollout(env.max_steps, policy)
+    assert rollout["action"].requires_grad and rollout["next", "reward"].shape == (2, 8, 1)
+
+
 def test_the_seed_alone_fixes_every_episode():
     rollouts = []
     for _ in range(2):
@@ -198,7 +230,14 @@ def test_terminated_and_truncated_stay_apart_and_a_wrapper_reads_a_task_paramete
         ({"parameters": {"m": {"range": [-1.0, 2], "attribute": "m"}}},
          "env.parameters.m.range=[-1, 2]: a physical parameter keeps the sign of its default, 1"),
         ({"parameters": {"m": {"range": [0.0, 2], "attribute": "m"}}},
-         "env.parameters: Pendulum-v1 fails at the low ends of the ranges (m=0): ZeroDivisionError"),
+         "env.parameters.m.range=[0, 2]: a physical parameter keeps the sign of its default, 1, strictly: its low "
+         "end, 0, makes m 0 (physical: false for a task parameter that may reach or cross 0)"),
+        ({"parameters": {"m": {"range": [0.0, 2], "attribute": "m", "physical": False}}},
+         "env.parameters.m.range=[0, 2]: Pendulum-v1 fails at its low end, 0, under 250 seeded random actions: "
+         "ZeroDivisionError: float division by zero"),
+        ({"parameters": {**PENDULUM["parameters"], "m": {"range": [0.0, 2], "attribute": "m", "physical": False}}},
+         "env.parameters.m.range=[0, 2]: Pendulum-v1 fails at its low end, 0 (the others at mid-range), under 250 "
+         "seeded random actions: ZeroDivisionError"),
         ({"parameters": {"m": {"range": [0.5, 2]}}},
          "env.parameters.m: give exactly one of attribute, scale or setter, got none"),
         ({"parameters": {"m": {"range": [0.5, 2], "attribute": "m", "scale": "model.body_mass[0]"}}},
@@ -225,7 +264,8 @@ def test_a_setter_that_refuses_a_value_is_one_line(monkeypatch):
         **TOY,
         "parameters": {**TOY["parameters"], "drag": {"range": [-1.0, 1.0], "setter": "gym_toy_cart.set_drag"}},
     }
-    with pytest.raises(ValueError, match=r"fails at the low ends .*drag=-1.*: ValueError: drag must be >= 0, got -1"):
+    with pytest.raises(ValueError, match=r"^env.parameters.drag.range=\[-1, 1\]: .* fails at its low end, -1 .*: "
+                                         r"ValueError: drag must be >= 0, got -1.0$"):  # fmt: skip
         make_env(bad, batch_size=1, seed=0)
 
 
@@ -338,7 +378,7 @@ def test_evaluate_maps_over_the_first_two_parameters_and_the_report_reads_the_ru
 
 
 def test_robustness_measures_noisy_and_nominal_mu(pendulum_run, tmp_path):
-    from hyperrl.estimation.__main__ import main
+    from hyperrl.estimation.command import main
 
     args = ["--out", str(tmp_path), "--episodes", "4", "--max-steps", "12", "--sigmas", "0", "0.1"]
     assert main(["robustness", str(pendulum_run), *args]) == 0
@@ -356,7 +396,7 @@ def one_error_line(capsys, function, argv) -> str:
 
 
 def test_mpc_and_sysid_say_in_one_line_that_the_env_has_no_differentiable_model(pendulum_run, tmp_path, capsys):
-    from hyperrl.control.__main__ import main as control
+    from hyperrl.control.command import main as control
     from hyperrl.evaluate import main as evaluate
 
     line = one_error_line(capsys, control, [str(pendulum_run), "--episodes", "1", "--out", str(tmp_path / "oc")])
@@ -377,8 +417,8 @@ def test_mpc_and_sysid_say_in_one_line_that_the_env_has_no_differentiable_model(
 )
 def test_train_refuses_bad_input_in_one_line_before_any_work(override, message):
     sys.path.insert(0, str(ROOT))
-    from hyperrl.trainer import ConfigError
-    from train import preflight
+    from hyperrl.common.errors import ConfigError
+    from hyperrl.training.preflight import preflight
 
     with pytest.raises(ConfigError) as err:
         preflight(["env=pendulum_param", "agent=hyperl", *QUIET, override])

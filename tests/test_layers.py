@@ -1,13 +1,15 @@
 """The package's layers: no import circle, and each layer imports only the layers below it.
 
 The graph is read from the source (every ``import`` statement of every module of ``hyperrl/``, the ones inside
-functions included), so it holds the lazy imports that a run may or may not reach. An edge goes to the module
+functions included, those under ``if TYPE_CHECKING:`` left out), so it holds the lazy imports that a run may or
+may not reach. An edge goes to the module
 that an ``import`` names; ``from hyperrl.x import y`` goes to ``hyperrl.x.y`` when that is a module.
 """
 
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -27,7 +29,11 @@ def imported_modules(name: str, path: Path) -> set[str]:
     """The modules of the package that the module ``name`` (file ``path``) imports anywhere in its code."""
     is_package = path.name == "__init__.py"
     found = set()
-    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+    tree = ast.parse(path.read_text(), str(path))
+    for node in ast.walk(tree):  # imports only a type checker runs are not edges: they never execute
+        if isinstance(node, ast.If) and ast.unparse(node.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING"):
+            node.body = []
+    for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             found.update(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom):
@@ -61,10 +67,10 @@ def in_layer(module: str, layer: str) -> bool:
 
 def test_the_graph_sees_the_imports_it_must_see():
     # a top-level import, a lazy one inside a function, a package's re-export of its submodules
-    assert "hyperrl.agents" in GRAPH["hyperrl.policy"]
-    assert "hyperrl.policy" in GRAPH["hyperrl"]  # hyperrl.__getattr__ loads it on first use
+    assert "hyperrl.agents.base" in GRAPH["hyperrl.agents.policy"]
+    assert "hyperrl.agents.policy" in GRAPH["hyperrl"]  # hyperrl.__getattr__ loads it on first use
     assert {"hyperrl.envs.gyre", "hyperrl.envs.ks", "hyperrl.envs.factory"} <= GRAPH["hyperrl.envs"]
-    assert {"hyperrl.protocol", "hyperrl.persistence", "hyperrl.collection"} <= GRAPH["hyperrl.trainer"]
+    assert {"hyperrl.training.protocol", "hyperrl.training.persistence"} <= GRAPH["hyperrl.training.train"]
 
 
 def find_cycle() -> list[str] | None:
@@ -97,39 +103,86 @@ def test_the_circle_finder_finds_a_circle(monkeypatch):
     assert find_cycle() == ["hyperrl.dynamics", "hyperrl.dynamics.gyre", "hyperrl.dynamics"]
 
 
-# Each layer and the layers (of this package) it may reach, through others too. The package's own
-# ``__init__`` (gymnasium registration, the lazy ``load_policy``) is outside the layers: it imports, no layer
-# imports it.
-ALLOWED = {
-    "hyperrl.dynamics": {"hyperrl.dynamics"},
-    "hyperrl.envs": {"hyperrl.dynamics", "hyperrl.envs"},
-    "hyperrl.nets": {"hyperrl.dynamics", "hyperrl.nets"},
-    "hyperrl.agents": {"hyperrl.dynamics", "hyperrl.envs", "hyperrl.nets", "hyperrl.agents"},
-    "hyperrl.protocol": set(),  # the run's contract: the trainer's layer and the schemas both build on it
-    "hyperrl.cli": set(),  # one-line errors: every CLI (the report included) may use it
-    # It reads run folders, nothing else of the package; the protocol names a run's agent (agent_label).
-    "hyperrl.report": {"hyperrl.report", "hyperrl.cli", "hyperrl.protocol"},
-}
+# THE layer table: each folder of hyperrl/, what it is for, and the folders (of this package) it may import,
+# through others too. docs/architecture.md draws it (test_the_architecture_page_draws_this_table). The package's
+# own __init__ and the two entry-point modules (hyperrl/train.py, hyperrl/evaluate.py) stand outside the layers:
+# they import, no layer imports them.
+LAYERS = {
+    "common": ("the one error of bad input, safe files, argument checks, the machine record, run-folder names", ()),
+    "dynamics": ("pure torch physics: the KS solver, the double gyre, its FTLE field", ("common",)),
+    "envs": ("batched TorchRL envs of the systems, gymnasium envs with parameters, rollouts", ("common", "dynamics")),
+    "nets": ("hypernetworks and MLPs as TensorDictModules", ("common",)),
+    "agents": ("agent configs, TD3, SAC and SHAC, the policy file", ("common", "dynamics", "envs", "nets")),
+    "estimation": ("what the policy sees of mu: noise, system identification, learned estimators",
+                   ("common", "dynamics", "envs", "nets", "agents")),
+    "evaluation": ("evaluating policies: training-time evaluations, maps over mu, figures",
+                   ("common", "dynamics", "envs", "nets", "agents", "estimation")),
+    "training": ("training runs: checks, resume, the replay and physics loops, checkpoints, Hydra",
+                 ("common", "dynamics", "envs", "nets", "agents", "estimation", "evaluation")),
+    "control": ("optimal control through the systems' transitions: open loop, MPC, the gap to it",
+                ("common", "dynamics", "envs", "nets", "agents", "estimation", "evaluation")),
+    "report": ("tables and figures from run folders (it reads files, nothing else of the package)", ("common",)),
+}  # fmt: skip
+ENTRY_POINTS = {"hyperrl", "hyperrl.train", "hyperrl.evaluate"}
 
 
-@pytest.mark.parametrize("layer", sorted(ALLOWED))
+def layer_of(module: str) -> str | None:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 and parts[1] in LAYERS else None
+
+
+def test_every_module_is_in_a_layer_or_an_entry_point():
+    outside = sorted(name for name in GRAPH if layer_of(name) is None and name not in ENTRY_POINTS)
+    assert not outside, f"modules in no layer of tests/test_layers.py: {outside}"
+
+
+@pytest.mark.parametrize("layer", sorted(LAYERS))
 def test_each_layer_imports_only_the_layers_below_it(layer):
-    members = [name for name in GRAPH if in_layer(name, layer)]
-    assert members, f"no module {layer}"
+    members = [name for name in GRAPH if layer_of(name) == layer]
+    assert members, f"no module hyperrl.{layer}"
+    allowed = {layer, *LAYERS[layer][1]}
     for name in members:
-        beyond = sorted(m for m in reachable(name) if not any(in_layer(m, ok) for ok in ALLOWED[layer]))
-        allowed = sorted(ALLOWED[layer])
-        assert not beyond, f"{name} imports {beyond} (directly or through others); {layer} may import only {allowed}"
+        beyond = sorted(m for m in reachable(name) if layer_of(m) not in allowed)
+        assert not beyond, f"{name} imports {beyond} (directly or through others); {layer} may import {sorted(allowed)}"
 
 
-@pytest.mark.parametrize("top", ["hyperrl.trainer", "hyperrl.config_schema"])
-def test_nothing_of_the_package_imports_the_entry_points_layer(top):
-    # The trainer is imported by train.py and tests, the schemas by whatever composes conf/config.yaml:
-    # nothing in the library depends back on either.
-    importers = sorted(name for name, imported in GRAPH.items() if top in imported)
-    assert not importers, f"{importers} import {top}"
+def test_no_layer_imports_an_entry_point():
+    importers = sorted(name for name, imported in GRAPH.items() if imported & ENTRY_POINTS)
+    assert not importers, f"{importers} import {sorted(ENTRY_POINTS)}"
 
 
-def test_no_layer_imports_the_package_init():
-    importers = sorted(name for name, imported in GRAPH.items() if "hyperrl" in imported)
-    assert not importers, f"{importers} import hyperrl/__init__.py"
+def test_the_package_keeps_few_top_level_modules_and_short_modules():
+    top = sorted(p.name for p in PACKAGE.glob("*.py") if p.name != "__init__.py")
+    assert len(top) <= 4, f"hyperrl/ holds {len(top)} top-level modules besides __init__.py: {top}"
+    long = {
+        str(p.relative_to(PACKAGE)): n for p in PACKAGE.rglob("*.py") if (n := len(p.read_text().splitlines())) > 400
+    }
+    assert not long, f"modules over 400 lines: {long}"
+
+
+def architecture_rows() -> list[str]:
+    """The architecture page's layer table, as this file's table says it."""
+    rows = []
+    for layer, (purpose, below) in LAYERS.items():
+        may = ", ".join(f"`{b}`" for b in below) or "nothing of the package"
+        rows.append(f"| `hyperrl/{layer}/` | {purpose} | {may} |")
+    return rows
+
+
+def architecture_edges() -> set[tuple[str, str]]:
+    """The diagram's arrows: each layer to the layers it may import directly, less those reached through another."""
+    edges = set()
+    for layer, (_, below) in LAYERS.items():
+        through = {b2 for b in below for b2 in LAYERS[b][1]}
+        edges |= {(layer, b) for b in below if b not in through}
+    return edges
+
+
+def test_the_architecture_page_draws_this_table():
+    page = (PACKAGE.parent / "docs" / "architecture.md").read_text()
+    missing = [row for row in architecture_rows() if row not in page]
+    assert not missing, "docs/architecture.md lacks these rows of the layer table:\n" + "\n".join(missing)
+    drawn = set(re.findall(r"^\s*(\w+) --> (\w+)$", page, flags=re.M))
+    assert drawn == architecture_edges(), (
+        f"the diagram differs: missing {architecture_edges() - drawn}, extra {drawn - architecture_edges()}"
+    )

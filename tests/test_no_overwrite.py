@@ -15,8 +15,10 @@ import pytest
 from smoke_config import ROOT, make_cfg
 from test_bad_input import one_error_line, run_train, snapshot
 
-from hyperrl.persistence import CHECKPOINT, SUMMARY, config_differences
-from hyperrl.trainer import ConfigError, train
+from hyperrl.common.errors import ConfigError
+from hyperrl.common.run_folder import CHECKPOINT_FILE, SUMMARY_FILE
+from hyperrl.training.persistence import config_differences
+from hyperrl.training.train import train
 
 QUIET = ("logger.wandb.mode=disabled", "logger.progress=false")
 
@@ -33,7 +35,7 @@ def interrupted_run(tmp_path_factory, finished_run) -> Path:
     """The finished run without its summary: what a kill after the last checkpoint leaves."""
     run_dir = tmp_path_factory.mktemp("interrupted") / "run"
     shutil.copytree(finished_run, run_dir)
-    (run_dir / SUMMARY).unlink()
+    (run_dir / SUMMARY_FILE).unlink()
     return run_dir
 
 
@@ -107,7 +109,7 @@ def test_overwrite_removes_the_old_run_as_a_whole(finished_run, tmp_path):
     assert snapshot(run_dir) == snapshot(finished_run) | {"notes.txt": b"mine"}  # the preflight removes nothing
     summary = train(make_cfg("agent=td3", "seed=3", "protocol.total_episodes=4", "overwrite=true"), run_dir)
     assert summary["seed"] == 3 and summary["episodes"] == 4
-    assert (run_dir / CHECKPOINT).exists() and (run_dir / "notes.txt").read_text() == "mine"
+    assert (run_dir / CHECKPOINT_FILE).exists() and (run_dir / "notes.txt").read_text() == "mine"
     with pytest.raises(ConfigError, match="overwrite=true starts the run over"):
         train(make_cfg("agent=td3", "overwrite=true", "resume=true"), run_dir, check_only=True)
 

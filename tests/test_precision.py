@@ -8,7 +8,7 @@ from smoke_config import make_cfg
 from test_train_resume import assert_resume_matches_uninterrupted, read_rows
 
 import hyperrl
-import hyperrl.trainer as trainer
+import hyperrl.training.train as trainer
 from hyperrl.agents import build_agent
 from hyperrl.envs import GyreEnv
 from hyperrl.nets import HyperCritic, MLPCritic

@@ -1,6 +1,6 @@
 """What a committed run promises on this machine: its policy file reproduces its final evaluation.
 
-Bit for bit where the run was made on the same kind of machine (:func:`hyperrl.machine.same_float_kind` of its
+Bit for bit where the run was made on the same kind of machine (:func:`hyperrl.common.machine.same_float_kind` of its
 ``summary.json``), within a stated tolerance elsewhere. The committed runs were made on an Intel Xeon with
 AVX-512; float32 GEMMs sum in another order with other SIMD kernels (AVX2 on an AMD EPYC, or
 ``MKL_ENABLE_INSTRUCTIONS=AVX2`` on an Intel CPU), and a gyre episode of 800 steps that ends on reaching the
@@ -22,8 +22,8 @@ import sys
 import pytest
 from smoke_config import ROOT
 
-from hyperrl.evaluation import evaluate_run
-from hyperrl.machine import machine_record, same_float_kind
+from hyperrl.common.machine import machine_record, same_float_kind
+from hyperrl.evaluation.rollouts import evaluate_run
 
 RUNS = ROOT / "docs/results/cpu-quick/runs"
 # Both systems and agent families, with the largest difference measured across CPUs (ks_param/hyperl/seed4).
@@ -70,7 +70,7 @@ def test_the_tolerance_holds_with_avx2_kernels():
     """
     script = (
         "import json, sys, torch; torch.set_num_threads(1); from hyperrl.evaluation import evaluate_run; "
-        "from hyperrl.machine import machine_record; "
+        "from hyperrl.common.machine import machine_record; "
         "out = {r: evaluate_run(sys.argv[1] + '/' + r) for r in sys.argv[2:]}; "
         "print(json.dumps({'machine': machine_record(), "
         "'runs': {r: [v['return_mean'], v['return_std']] for r, v in out.items()}}))"

@@ -25,10 +25,11 @@ import torch
 from smoke_config import ROOT, make_cfg
 from test_bad_input import one_error_line, snapshot
 
-from hyperrl.persistence import MetricsCSV, atomic_save
-from hyperrl.policy import load_policy, read_checkpoint
-from hyperrl.runlock import LOCK_FILE, RunFolderLock
-from hyperrl.trainer import train
+from hyperrl.agents.policy import load_policy, read_checkpoint
+from hyperrl.common.files import save_atomically
+from hyperrl.training.lock import LOCK_FILE, RunFolderLock
+from hyperrl.training.persistence import MetricsCSV
+from hyperrl.training.train import train
 
 TINY = ["agent=td3", "agent.hidden=[16,16]"]
 ARGS = ["protocol=smoke", *TINY, "device=cpu", "logger.wandb.mode=disabled", "logger.progress=false"]
@@ -114,10 +115,10 @@ def test_metrics_rows_are_appended_whole_or_not_at_all(tmp_path):
 
 def test_a_failing_atomic_save_keeps_the_previous_file_and_leaves_no_temporary(tmp_path):
     path = tmp_path / "checkpoint.pt"
-    atomic_save({"step": torch.tensor(1)}, path)
+    save_atomically({"step": torch.tensor(1)}, path)
     before = path.read_bytes()
     with file_size_limit(len(before) + 100), pytest.raises(OSError) as err:
-        atomic_save({"step": torch.tensor(2), "buffer": torch.zeros(10_000)}, path)
+        save_atomically({"step": torch.tensor(2), "buffer": torch.zeros(10_000)}, path)
     assert err.value.errno == errno.EFBIG and err.value.filename == str(path)
     assert path.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["checkpoint.pt"]
@@ -176,7 +177,7 @@ def test_a_second_trainer_on_a_folder_in_use_is_refused(lone_run, tmp_path):
 
 def test_the_lock_of_a_killed_run_does_not_block_the_next(tmp_path):
     script = (
-        "import sys, time; from pathlib import Path; from hyperrl.runlock import RunFolderLock\n"
+        "import sys, time; from pathlib import Path; from hyperrl.training.lock import RunFolderLock\n"
         "with RunFolderLock(Path(sys.argv[1])):\n    print('held', flush=True); time.sleep(600)\n"
     )
     holder = subprocess.Popen(

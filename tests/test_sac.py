@@ -21,13 +21,14 @@ from test_train_resume import killed_after_checkpoints, read_rows
 from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl.objectives import SACLoss
 
-import hyperrl.trainer as trainer
+import hyperrl.training.train as trainer
 from hyperrl.agents import AGENTS, build_agent
+from hyperrl.agents.policy import load_policy, policy_record, read_policy_record, save_policy
 from hyperrl.envs import GyreEnv, KSEnv
-from hyperrl.evaluation import evaluate_run
+from hyperrl.evaluation.rollouts import evaluate_run
 from hyperrl.nets import DeterministicPolicy, HyperGaussianActor
-from hyperrl.policy import load_policy, policy_record, read_policy_record, save_policy
-from hyperrl.trainer import METRIC_COLUMNS, train
+from hyperrl.training.persistence import METRIC_COLUMNS
+from hyperrl.training.train import train
 
 SAC_AGENTS = ["hyperl_sac", "sac"]
 ENVS = ["gyre", "gyre_param", "ks", "ks_param"]
@@ -148,7 +149,7 @@ def test_entropy_coefficient_steps_towards_the_target_entropy(gyre):
     log_prob = agent.loss.actor_loss(batch)[1]["log_prob"]  # of reparametrised samples of the policy
     assert float(-log_prob.mean()) > -gyre.action_dim  # the broad initial policy is above the target entropy
     for _ in range(5):
-        trainer._update(agent, optimizers, batch, update_actor=True)
+        agent.update(optimizers, batch, update_actor=True)
     assert float(agent.loss.log_alpha.detach()) < log_alpha
 
 

@@ -13,8 +13,8 @@ import torch
 from smoke_config import ROOT, make_cfg
 from tensordict.nn import TensorDictModule
 
-from hyperrl.evaluation import eval_seed, evaluate
-from hyperrl.trainer import build_envs_and_agent, prepare_run
+from hyperrl.evaluation.rollouts import eval_seed, evaluate
+from hyperrl.training.train import build_envs_and_agent, prepare_run
 
 pytest.importorskip("stable_baselines3")
 

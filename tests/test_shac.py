@@ -15,12 +15,13 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torch import nn
 
-import hyperrl.shac_training as shac_training
+import hyperrl.training.physics_loop as shac_training
+from hyperrl.agents.policy import load_policy
+from hyperrl.agents.shac import SHACLoss, WindowStart, build_shac_agent, rollout_window
+from hyperrl.common.errors import ConfigError
 from hyperrl.envs import GyreEnv, KSEnv
-from hyperrl.evaluation import evaluate_run
-from hyperrl.policy import load_policy
-from hyperrl.shac import SHACLoss, WindowStart, build_shac_agent, rollout_window
-from hyperrl.trainer import ConfigError, train
+from hyperrl.evaluation.rollouts import evaluate_run
+from hyperrl.training.train import train
 from tests.smoke_config import make_cfg
 
 ROOT = Path(__file__).resolve().parents[1]

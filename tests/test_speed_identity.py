@@ -35,7 +35,7 @@ from smoke_config import make_cfg  # noqa: E402
 
 from hyperrl.envs import GyreEnv, KSEnv  # noqa: E402
 from hyperrl.envs.base import ParametricEnv  # noqa: E402
-from hyperrl.trainer import train  # noqa: E402
+from hyperrl.training.train import train  # noqa: E402
 
 REFERENCE = Path(__file__).parent / "data" / "speed_identity.json"
 ROLLOUT_STEPS = 200

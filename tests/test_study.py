@@ -9,7 +9,7 @@ import pytest
 from smoke_config import ROOT, make_cfg
 from test_train_resume import killed_after_checkpoints, read_rows
 
-import hyperrl.trainer as trainer
+import hyperrl.training.train as trainer
 
 
 def test_auto_resume_skips_a_finished_run(tmp_path):

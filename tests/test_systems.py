@@ -7,7 +7,7 @@ import pytest
 from hyperrl.control import DEFAULT_MPC, planning_model
 from hyperrl.control.core import default_mpc
 from hyperrl.envs import SYSTEMS, GyreEnv, KSEnv, ParametricEnv, make_env, resolve_system
-from hyperrl.evaluation import DEFAULT_AXES, DEFAULT_EPISODES_PER_CELL, GridAxis, map_axes
+from hyperrl.evaluation.maps import DEFAULT_AXES, DEFAULT_EPISODES_PER_CELL, GridAxis, map_axes
 
 
 class FixedGyre(GyreEnv):

@@ -21,7 +21,7 @@ from torchrl.objectives import SoftUpdate
 
 from hyperrl.agents import build_agent
 from hyperrl.envs import GyreEnv
-from hyperrl.trainer import _update, train
+from hyperrl.training.train import train
 
 REFERENCE = Path(__file__).parent / "data" / "td3_reference_runs.json"
 
@@ -49,11 +49,16 @@ def gyre_batches(steps: int) -> tuple[GyreEnv, list]:
         return env, [td.reshape(-1) for td in env.rollout(steps, break_when_any_done=False).split(2, dim=1)]
 
 
+def agent_update(agent, optimizers, batch, update_actor: bool):
+    """The training loop's call: the agent's public update (``hyperrl.agents.td3.update`` for these agents)."""
+    return agent.update(optimizers, batch, update_actor)
+
+
 def small(name: str) -> dict:
     return {"hidden": [32], "embedding": [16, 16, 16]} if name == "hyperl" else {"hidden": [32, 32]}
 
 
-def run_updates(name, env, batches, step=_update, torchrl_path=False):
+def run_updates(name, env, batches, step=agent_update, torchrl_path=False):
     """A fresh ``name`` agent (seed 0) through ``step`` on ``batches`` (noise seed 1, actor every other update).
 
     ``torchrl_path``: through ``TD3Loss``'s own methods and TorchRL's ``SoftUpdate``, the reference.
@@ -77,7 +82,7 @@ def run_updates(name, env, batches, step=_update, torchrl_path=False):
 def test_generic_update_is_the_td3_update(name):
     env, batches = gyre_batches(6)
     states = []
-    for step in (_update, hand_written_td3_update):
+    for step in (agent_update, hand_written_td3_update):
         _, optimizers, state = run_updates(name, env, batches, step)
         assert len(optimizers) == 2  # actor and critic: the layout of the committed checkpoints
         states.append(state)

@@ -13,8 +13,10 @@ import pytest
 import torch
 from smoke_config import ROOT, make_cfg
 
-from hyperrl.machine import machine_record
-from hyperrl.trainer import METRIC_COLUMNS, episode_sums, train
+from hyperrl.common.machine import machine_record
+from hyperrl.evaluation.rollouts import episode_sums
+from hyperrl.training.persistence import METRIC_COLUMNS
+from hyperrl.training.train import train
 
 AGENTS = ["hyperl", "td3", "td3_huber", "td3_2layers", "td3_nomu"]
 ENVS = ["gyre", "gyre_param", "ks", "ks_param"]

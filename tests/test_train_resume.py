@@ -11,9 +11,9 @@ import pytest
 import torch
 from smoke_config import make_cfg
 
-import hyperrl.collection as collection
-import hyperrl.persistence as persistence
-import hyperrl.trainer as trainer
+import hyperrl.training.collection as collection
+import hyperrl.training.persistence as persistence
+import hyperrl.training.train as trainer
 
 
 def read_rows(path: Path) -> list[dict[str, str]]:
@@ -31,7 +31,7 @@ class Interrupted(Exception):
 @contextmanager
 def killed_after_checkpoints(n: int) -> Iterator[None]:
     """Run the body (a ``train`` call) and interrupt it right after its ``n``-th checkpoint write."""
-    real_save, saves = persistence.atomic_save, {"n": 0}
+    real_save, saves = persistence.save_atomically, {"n": 0}
 
     def save_then_die(obj, path):
         real_save(obj, path)
@@ -39,12 +39,12 @@ def killed_after_checkpoints(n: int) -> Iterator[None]:
         if saves["n"] == n:
             raise Interrupted
 
-    persistence.atomic_save = save_then_die
+    persistence.save_atomically = save_then_die
     try:
         with pytest.raises(Interrupted):
             yield
     finally:
-        persistence.atomic_save = real_save
+        persistence.save_atomically = real_save
 
 
 def assert_resume_matches_uninterrupted(tmp_path: Path, *overrides: str) -> list[dict[str, str]]:

@@ -18,8 +18,8 @@ from smoke_config import ROOT
 from test_bad_input import one_error_line, run_train, snapshot
 
 from hyperrl.agents import AgentConfig
+from hyperrl.agents.policy import load_policy, read_policy_record
 from hyperrl.envs import GyreEnv, KSEnv
-from hyperrl.policy import load_policy, read_policy_record
 
 REFUSED = "holds objects other than tensors and plain values"
 
@@ -82,7 +82,7 @@ def test_policy_of_a_folder_with_only_a_crafted_checkpoint_is_refused(tmp_path, 
     with pytest.raises(ValueError) as err:
         read_policy_record(checkpoint.parent)  # _from_checkpoint: the checks of resume
     line = str(err.value)
-    assert line.startswith(f"{checkpoint} is not a checkpoint written by hyperrl.trainer.train: it {REFUSED}")
+    assert line.startswith(f"{checkpoint} is not a checkpoint written by hyperrl.training: it {REFUSED}")
     assert "\n" not in line
     assert not marker.exists()
 
@@ -104,7 +104,7 @@ def test_train_resume_refuses_a_payload_in_checkpoint_pt(tmp_path, marker):
     result = run_train("protocol=smoke", "agent=td3", "resume=true", f"hydra.run.dir={checkpoint.parent}")
     assert result.returncode == 2
     line = one_error_line(result.stderr)
-    assert f"{checkpoint} is not a checkpoint written by hyperrl.trainer.train: it {REFUSED}" in line
+    assert f"{checkpoint} is not a checkpoint written by hyperrl.training: it {REFUSED}" in line
     assert not marker.exists()
     assert snapshot(checkpoint.parent) == before
 

@@ -26,8 +26,10 @@ hydra:
     dir: docs/results/cpu-quick/optimum/converged/runs
     subdir: ${env.name}/${agent.name}/seed${seed}
   sweeper:
-    params:
+    params:  # run.sh gives each task's env, agents, budget and tuned setting on the command line
       seed: 0,1,2
+      env: ks_param
+      agent: sac,hyperl_sac
   launcher:
     n_jobs: 1
     verbose: 10

@@ -46,20 +46,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # run as a script: imp
 from lqr import lqr_policy, optimal_cost  # noqa: E402
 from reaction_diffusion import ReactionDiffusionEnv  # noqa: E402
 
-from hyperrl.atomic import save_figure, write_csv  # noqa: E402
-from hyperrl.cli import OneLineArgumentParser, UsageError, fail  # noqa: E402
+from hyperrl.agents.policy import load_policy  # noqa: E402
+from hyperrl.common.cli import OneLineArgumentParser  # noqa: E402
+from hyperrl.common.errors import ConfigError, fail  # noqa: E402
+from hyperrl.common.files import save_figure, write_csv  # noqa: E402
+from hyperrl.common.run_folder import find_runs  # noqa: E402
 from hyperrl.control import mpc, mpc_settings  # noqa: E402
 from hyperrl.envs import make_env, resolve_system  # noqa: E402
-from hyperrl.evaluate import find_runs  # noqa: E402
-from hyperrl.evaluation import (  # noqa: E402
-    evaluate_grid,
-    grid_values,
-    map_axes,
-    map_episodes_per_cell,
-    rollout_returns,
-)
-from hyperrl.plots import map_grid_figure  # noqa: E402
-from hyperrl.policy import load_policy  # noqa: E402
+from hyperrl.envs.rollouts import rollout_returns  # noqa: E402
+from hyperrl.evaluation.maps import evaluate_grid, grid_values, map_axes, map_episodes_per_cell  # noqa: E402
+from hyperrl.evaluation.plots import map_grid_figure  # noqa: E402
 
 log = logging.getLogger("gap")
 COLUMNS = [
@@ -79,11 +75,11 @@ def _parse(argv: list[str] | None):
     parser.add_argument("--no-mpc", dest="mpc", action="store_false", help="leave MPC out")
     args = parser.parse_args(argv)
     if args.cells < 1:
-        raise UsageError(f"--cells must be >= 1, got {args.cells}")
+        raise ConfigError(f"--cells must be >= 1, got {args.cells}")
     if args.episodes_per_cell is not None and args.episodes_per_cell < 1:
-        raise UsageError(f"--episodes-per-cell must be >= 1, got {args.episodes_per_cell}")
+        raise ConfigError(f"--episodes-per-cell must be >= 1, got {args.episodes_per_cell}")
     if args.out.exists() and not args.out.is_dir():
-        raise UsageError(f"--out {args.out} exists and is not a folder")
+        raise ConfigError(f"--out {args.out} exists and is not a folder")
     return args
 
 
@@ -96,18 +92,18 @@ def _load_runs(paths: list[Path]) -> list[dict]:
         try:
             cls = resolve_system(config["env"]["system"])
         except ValueError as err:
-            raise UsageError(f"{path}: {err}") from None
+            raise ConfigError(f"{path}: {err}") from None
         if not issubclass(cls, ReactionDiffusionEnv):
-            raise UsageError(f"{path} is a run of {cls.__name__}, not of ReactionDiffusionEnv")
+            raise ConfigError(f"{path} is a run of {cls.__name__}, not of ReactionDiffusionEnv")
         try:
             policy = load_policy(path)
         except (OSError, ValueError, RuntimeError, KeyError) as err:
-            raise UsageError(f"{path}: cannot load its policy ({err})") from None
+            raise ConfigError(f"{path}: cannot load its policy ({err})") from None
         runs.append({"path": path, "env": config["env"], "agent": config["agent"]["name"], "seed": config["seed"],
                      "policy": policy})  # fmt: skip
     envs = {json.dumps(run["env"], sort_keys=True) for run in runs}
     if len(envs) > 1:
-        raise UsageError("the runs were trained on different env configurations; compare one at a time")
+        raise ConfigError("the runs were trained on different env configurations; compare one at a time")
     return runs
 
 
@@ -157,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = _parse(argv)
         runs = _load_runs(args.runs)
-    except UsageError as err:
+    except ConfigError as err:
         fail(str(err))
     torch.set_num_threads(args.threads)
     env_cfg = runs[0]["env"]

@@ -152,7 +152,7 @@ LQRPolicy = lqr_policy
 def saturation_report(env_cfg: Mapping[str, Any], episodes: int, seed: int) -> dict[str, float]:
     """Clipped LQR against the bound on ``episodes`` episodes drawn as in training (``env_cfg``'s ranges)."""
     from hyperrl.envs import make_env
-    from hyperrl.evaluation import rollout_from, rollout_returns
+    from hyperrl.envs.rollouts import rollout_from, rollout_returns
 
     env = make_env(env_cfg, batch_size=episodes, seed=seed)
     start = env.reset()

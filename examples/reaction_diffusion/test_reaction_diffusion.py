@@ -15,7 +15,7 @@ from scipy.linalg import solve_discrete_are
 from torchrl.envs.utils import check_env_specs
 
 from hyperrl.envs import make_env
-from hyperrl.evaluation import rollout_from, rollout_returns
+from hyperrl.envs.rollouts import rollout_from, rollout_returns
 
 MU = torch.tensor([[0.2, 0.0], [0.45, 0.7], [0.6, 1.0]], dtype=torch.float64)
 

@@ -4,7 +4,7 @@ Planning happens through the system's differentiable transition (:mod:`hyperrl.c
 returned is always the rollout of the chosen actions through the env's own ``step``, with the keys and shape of
 ``env.rollout`` (``(*batch, T)``), so a planner that exploits a flaw of its model is caught there. Rows are
 not reset when their episode ends (a gyre particle at its goal, a diverged KS state):
-:func:`hyperrl.evaluation.rollout_returns` counts each row's first episode, as for any rollout.
+:func:`hyperrl.envs.rollouts.rollout_returns` counts each row's first episode, as for any rollout.
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ import math
 
 import torch
 
-from hyperrl.dynamics._checks import resolve_device
+from hyperrl.common.checks import resolve_device
 
 __all__ = ["double_gyre_velocity", "gyre_step", "ftle_field", "DOMAIN"]
 

@@ -11,7 +11,7 @@ import math
 
 import torch
 
-from hyperrl.dynamics._checks import resolve_device
+from hyperrl.common.checks import resolve_device
 
 __all__ = ["KSSolver"]
 

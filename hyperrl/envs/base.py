@@ -21,7 +21,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from hyperrl.dynamics._checks import check_range, check_seed, resolve_device
+from hyperrl.common.checks import check_range, check_seed, resolve_device
 
 __all__ = ["ParametricEnv", "Transition"]
 

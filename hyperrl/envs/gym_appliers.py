@@ -29,7 +29,14 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-__all__ = ["AttributeApplier", "MujocoScaleApplier", "SetterApplier", "mujoco_model", "mujoco_warnings_logged"]
+__all__ = [
+    "AttributeApplier",
+    "MujocoScaleApplier",
+    "SetterApplier",
+    "mujoco_model",
+    "mujoco_warnings_caught",
+    "mujoco_warnings_logged",
+]
 
 log = logging.getLogger(__name__)
 _LOGGED: set[str] = set()
@@ -180,6 +187,18 @@ class MujocoScaleApplier:
         self._default = np.array(array[self._index], copy=True)
         return 1.0
 
+    @property
+    def selected(self) -> tuple[Any, ...]:
+        """The numpy index of the entries it scales in the field (once bound)."""
+        return self._index
+
+    @property
+    def defaults(self) -> np.ndarray:
+        """The unmodified values of the entries it scales (once bound)."""
+        if self._default is None:
+            raise RuntimeError(f"{self.where}: bind the applier to an env first")
+        return self._default
+
     def apply(self, env: gym.Env, value: float) -> None:
         # Each instance has its own model, built from the same files: the first one's values are every one's.
         self._array(env.unwrapped.model)[self._index] = self._default * float(value)
@@ -214,13 +233,22 @@ def mujoco_warnings(env: gym.Env) -> list[str]:
     return [n for n in names if data.warning[int(getattr(mujoco.mjtWarning, n))].number > 0]
 
 
-def same_sign(default: float, low: float, high: float) -> bool:
-    """Whether ``[low, high]`` stays on the side of 0 where ``default`` is (any range for a default of 0)."""
-    if default > 0:
-        return low >= 0
-    if default < 0:
-        return high <= 0
-    return not math.isnan(default)
+def sign_change(default: float, low: float, high: float) -> tuple[str, float] | None:
+    """The end of ``[low, high]`` that reaches 0 or the other side of it from ``default``, or ``None``.
+
+    A default of 0 has no side to keep: any range passes.
+
+    Example:
+        >>> sign_change(1.0, 0.5, 2.0), sign_change(1.0, 0.0, 2.0), sign_change(-9.8, -12.0, 3.0)
+        (None, ('low', 0.0), ('high', 3.0))
+    """
+    if math.isnan(default):
+        return ("low", low)
+    if default > 0 and low <= 0:
+        return ("low", low)
+    if default < 0 and high >= 0:
+        return ("high", high)
+    return None
 
 
 def _log_once(message: str) -> None:
@@ -230,20 +258,35 @@ def _log_once(message: str) -> None:
 
 
 @contextlib.contextmanager
-def mujoco_warnings_logged() -> Iterator[None]:
-    """Route MuJoCo's warnings to ``logging``, each distinct one once, while building instances.
-
-    MuJoCo's own handler prints every warning and appends it to ``MUJOCO_LOG.TXT`` in the working folder:
-    a batch of a thousand HalfCheetah instances would print its compiler's deprecation notice a thousand times.
-    """
+def _mujoco_warning_handler(handler: Callable[[str], Any]) -> Iterator[None]:
+    """MuJoCo's warnings go to ``handler`` instead of its own, which prints and appends to ``MUJOCO_LOG.TXT``."""
     try:
         import mujoco
     except ImportError:  # not installed: gymnasium says so when it makes a MuJoCo env
         yield
         return
     previous = mujoco.get_mju_user_warning()
-    mujoco.set_mju_user_warning(_log_once)
+    mujoco.set_mju_user_warning(handler)
     try:
         yield
     finally:
         mujoco.set_mju_user_warning(previous)
+
+
+@contextlib.contextmanager
+def mujoco_warnings_caught() -> Iterator[list[str]]:
+    """Collect MuJoCo's warnings into the list it yields: nothing printed, no ``MUJOCO_LOG.TXT`` written."""
+    caught: list[str] = []
+    with _mujoco_warning_handler(caught.append):
+        yield caught
+
+
+@contextlib.contextmanager
+def mujoco_warnings_logged() -> Iterator[None]:
+    """Route MuJoCo's warnings to ``logging``, each distinct one once, while building instances.
+
+    MuJoCo's own handler prints every warning and appends it to ``MUJOCO_LOG.TXT`` in the working folder:
+    a batch of a thousand HalfCheetah instances would print its compiler's deprecation notice a thousand times.
+    """
+    with _mujoco_warning_handler(_log_once):
+        yield

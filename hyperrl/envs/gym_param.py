@@ -18,10 +18,11 @@ the sliding friction of every geom), ``setter: my_package.set_params`` names the
 
 How it runs: one gymnasium instance per row inside a :class:`gymnasium.vector.SyncVectorEnv` with autoreset
 off (``AutoresetMode.DISABLED``); the rows the TorchRL side resets get their parameters applied, then a
-``reset(seed=...)`` with a seed drawn from the env's own generator. That seed is the row's ``state``: a
-gymnasium env has no settable state in general, but its reset is a function of its seed, so ``reset(td)``
-with ``td["state"]`` replays episodes, and :meth:`~hyperrl.envs.ParametricEnv.shared_starts` gives every
-cell of a generalization map the same starts (common random numbers). Actions in ``[-1, 1]`` are scaled to
+``reset(seed=...)`` with a seed drawn from the env's own generator. That seed is the row's ``state``, in the
+output of every reset and step: a gymnasium env has no settable state in general, but its reset is a function
+of its seed, so ``reset(td)`` with a reset's output (its ``params`` and ``state``) replays that episode, and
+:meth:`~hyperrl.envs.ParametricEnv.shared_starts` gives every cell of a generalization map the same starts
+(common random numbers). Actions in ``[-1, 1]`` are scaled to
 the env's ``Box``; observations are ``float32``; ``terminated`` and ``truncated`` are gymnasium's (plus
 ``max_steps``). The reward is the env's: ``action_cost`` is a MuJoCo env's control cost (``-info["reward_ctrl"]``),
 0 elsewhere, and ``state_cost`` the rest.
@@ -58,6 +59,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, fields
+from functools import partial
 from typing import Any
 
 import gymnasium as gym
@@ -65,17 +67,17 @@ import numpy as np
 import torch
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from tensordict import TensorDictBase
+from torchrl.data import Unbounded
 
 from hyperrl.envs.base import ParametricEnv
 from hyperrl.envs.gym_appliers import (
     AttributeApplier,
     MujocoScaleApplier,
     SetterApplier,
-    finite,
-    mujoco_warnings,
     mujoco_warnings_logged,
-    same_sign,
+    sign_change,
 )
+from hyperrl.envs.gym_checks import RangeProbe, probe_actions
 
 __all__ = ["GymParameter", "GymParamEnv", "SEED_LIMIT"]
 
@@ -83,9 +85,6 @@ log = logging.getLogger(__name__)
 
 #: Reset seeds are drawn below this, ``2**24``, so that a float32 ``state`` holds them exactly.
 SEED_LIMIT = 2**24
-# Steps of the check at the corners of the parameter box (at construction): enough to hit a division by
-# zero or a diverging simulation, cheap beside building the instances.
-PROBE_STEPS = 3
 
 
 @dataclass
@@ -149,7 +148,8 @@ class GymParamEnv(ParametricEnv):
     applied to every instance; ``max_steps``: the episode length (default: the id's ``max_episode_steps``).
     ``<name>_range`` keywords override a parameter's range (as for every system, e.g. the widened ranges of
     ``python -m hyperrl.estimation robustness``). Bad input (an unknown id, a missing attribute, body or field,
-    an action space that is not a ``Box``, a range the simulator refuses) is a one-line ``ValueError``.
+    an action space that is not a ``Box``, a physical range that reaches 0, a range end the simulator fails at,
+    goes unstable at or ignores: :mod:`~hyperrl.envs.gym_checks`) is a one-line ``ValueError``.
     """
 
     system_name = "gym"
@@ -183,7 +183,7 @@ class GymParamEnv(ParametricEnv):
         self.max_steps = int(max_steps if max_steps is not None else first.spec.max_episode_steps)
         self._check_spaces(first)
         self._bind_appliers(first)
-        self._probe(first)
+        self._probe()
         super().__init__(batch_size=batch_size, device=device, seed=seed, dtype=dtype)
         instances = [first] + [self._make_instance(self.max_steps) for _ in range(self.n_envs - 1)]
         self._vector = SyncVectorEnv(
@@ -191,6 +191,7 @@ class GymParamEnv(ParametricEnv):
         )
         self._obs = torch.zeros(self.n_envs, self.obs_dim, dtype=dtype, device=self.device)
         self._ended = np.zeros(self.n_envs, dtype=bool)
+        self._seeds = torch.zeros(self.n_envs, 1, dtype=dtype, device=self.device)  # each row's episode: its state
 
     # ------------------------------------------------------------------ configuration
     def _parameters(
@@ -278,13 +279,17 @@ class GymParamEnv(ParametricEnv):
                 self._scales.append((i, applier))
             default = applier.bind(env, self.env_id)
             low, high = spec.range
-            if spec.physical and not same_sign(default, low, high):
-                # A mass, length or friction (or the scale of one) does not change sign: the simulator would
-                # run, but not a physical system.
-                what = "its default" if how == "attribute" else "a scale's default"
+            changed = sign_change(default, low, high) if spec.physical else None
+            if changed is not None:
+                # A mass, length or friction (or the scale of one) neither vanishes nor changes sign: the
+                # simulator may run (a massless body), but not a physical system.
+                end, value = changed
+                what, target = ("its", spec.attribute) if how == "attribute" else ("a scale's", spec.scale)
+                does = f"makes {target} 0" if value == 0 else f"flips the sign of {target}"
                 raise ValueError(
                     f"env.parameters.{name}.range=[{low:g}, {high:g}]: a physical parameter keeps the sign of "
-                    f"{what}, {default:g} (physical: false for a task parameter that may change sign)"
+                    f"{what} default, {default:g}, strictly: its {end} end, {value:g}, {does} (physical: false for a "
+                    "task parameter that may reach or cross 0)"
                 )
         self._setters = []
         for path, names in setters.items():
@@ -292,35 +297,11 @@ class GymParamEnv(ParametricEnv):
             self._setters.append(SetterApplier(path, names, function))
         self._index = {name: i for i, name in enumerate(self.param_names)}
 
-    def _probe(self, env: gym.Env) -> None:
-        """Run a few steps at the low and at the high corner of the parameter box: does the simulator accept them?"""
-        mid_action = self._scaled_action(np.zeros((1, self.action_dim)))[0]
-        lows = np.array([p.range[0] for p in self.parameter_specs.values()])
-        highs = np.array([p.range[1] for p in self.parameter_specs.values()])
-        for corner, values in (("low", lows), ("high", highs)):
-            shown = ", ".join(f"{n}={v:g}" for n, v in zip(self.param_names, values, strict=True))
-            try:
-                self._apply(env, values)
-                obs, _ = env.reset(seed=0)
-                ok = finite(obs)
-                for _ in range(PROBE_STEPS):
-                    if not ok:
-                        break
-                    obs, reward, terminated, truncated, _ = env.step(mid_action)
-                    ok = finite(obs) and finite(reward)
-                    if terminated or truncated:
-                        break
-                warnings = mujoco_warnings(env)
-            except Exception as err:  # the user's simulator, setter or wrapper: any error is a refusal
-                raise ValueError(
-                    f"env.parameters: {self.env_id} fails at the {corner} ends of the ranges ({shown}): "
-                    f"{type(err).__name__}: {' '.join(str(err).split())}"
-                ) from None
-            if not ok or warnings:
-                why = f"MuJoCo warns {', '.join(warnings)}" if warnings else "its observation or reward is not finite"
-                raise ValueError(
-                    f"env.parameters: {self.env_id} does not accept the {corner} ends of the ranges ({shown}): {why}"
-                )
+    def _probe(self) -> None:
+        """Refuse ends of the ranges the simulator fails at, goes unstable at, or ignores (on instances of its own)."""
+        ranges = {name: tuple(spec.range) for name, spec in self.parameter_specs.items()}
+        make, actions = partial(self._make_instance, self.max_steps), probe_actions(self.action_dim)
+        RangeProbe(self.env_id, ranges, make, self._apply, self._scaled_action(actions), self._scales).check()
 
     # ------------------------------------------------------------------ applying mu
     def _apply(self, env: gym.Env, values: np.ndarray) -> None:
@@ -375,15 +356,24 @@ class GymParamEnv(ParametricEnv):
         obs, _ = self._vector.reset(seed=seed_list, options={"reset_mask": mask})
         self._obs[rows] = torch.as_tensor(obs.reshape(self.n_envs, -1)[flat_rows], device=self.device).to(self.dtype)
         self._ended[flat_rows] = False
+        self._seeds[rows, 0] = seeds.to(self._seeds)
 
     def _observe(self) -> torch.Tensor:
         return self._obs.reshape(*self.batch_size, self.obs_dim).clone()
+
+    def _make_specs(self) -> None:
+        super()._make_specs()
+        # The episode's reset seed rides along, so that reset(td) with a reset's or a step's output replays it.
+        self.observation_spec["state"] = Unbounded(shape=(*self.batch_size, 1), dtype=self.dtype, device=self.device)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
+        return super()._reset(tensordict, **kwargs).set("state", self._seeds.reshape(*self.batch_size, 1).clone())
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         if self._ended.any():
             rows = np.flatnonzero(self._ended).tolist()
             raise RuntimeError(f"GymParamEnv.step: rows {rows} ended their episode; reset them (td['_reset']) first")
-        action = self._action(tensordict).double().cpu().numpy()
+        action = self._action(tensordict).detach().double().cpu().numpy()  # a policy's output may carry its graph
         obs, reward, terminated, truncated, infos = self._vector.step(self._scaled_action(action))
         self._step_count += 1
         truncated = truncated | (self._step_count >= self.max_steps).cpu().numpy()
@@ -392,12 +382,13 @@ class GymParamEnv(ParametricEnv):
         reward = torch.as_tensor(reward, device=self.device).to(self.dtype)
         control = infos.get("reward_ctrl")  # a MuJoCo env's (negative) control cost
         action_cost = torch.zeros_like(reward) if control is None else -torch.as_tensor(control).to(reward)
-        return self._pack_step(
+        out = self._pack_step(
             -reward - action_cost,
             action_cost,
             torch.as_tensor(terminated, device=self.device),
             torch.as_tensor(truncated, device=self.device),
         )
+        return out.set("state", self._seeds.reshape(*self.batch_size, 1).clone())
 
     def close(self, *, raise_if_closed: bool = True) -> None:
         if getattr(self, "_vector", None) is not None:

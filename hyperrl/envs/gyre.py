@@ -47,7 +47,7 @@ class GyreEnv(ParametricEnv):
     map_episodes_per_cell = 32
     planning_model = "hyperrl.control.models.GyreModel"
     identification_problem = "hyperrl.estimation.sysid.GyrePathFit"
-    rollout_figures = "hyperrl.plots.gyre_rollout_figures"
+    rollout_figures = "hyperrl.evaluation.plots.gyre_rollout_figures"
 
     def __init__(
         self,

@@ -48,7 +48,7 @@ class KSEnv(ParametricEnv):
     map_episodes_per_cell = 16
     planning_model = "hyperrl.control.models.KSModel"
     identification_problem = "hyperrl.estimation.sysid.KSStateFit"
-    rollout_figures = "hyperrl.plots.ks_rollout_figures"
+    rollout_figures = "hyperrl.evaluation.plots.ks_rollout_figures"
     # ``frame_skip`` is implemented in :meth:`_step` (``solver.advance(..., frame_skip)``). Without this
     # flag torchrl >= 0.15 sees ``self.frame_skip > 1`` and wraps the env in a FrameSkipTransform,
     # which would repeat every action twice more (4 solver steps per control step, 500-step episodes).

@@ -7,7 +7,7 @@ what it sees instead is a TorchRL transform appended to the env (:mod:`hyperrl.e
 one interface, ``estimate(td) -> [B, params_dim]``: ``SystemIdentification`` fits mu by gradient through the
 differentiable dynamics, ``LearnedEstimator`` is UP-OSI's regression network. ``python -m hyperrl.estimation
 fit|robustness|accuracy`` trains an estimator, measures returns under each source and the estimators'
-accuracy. Built on dynamics, envs and nets (and on ``hyperrl.atomic`` and ``hyperrl.policy.load_plain`` for
+accuracy. Built on dynamics, envs and nets (and on ``hyperrl.common.files`` and ``hyperrl.common.files.load_plain`` for
 ``estimator.pt``); ``hyperrl.evaluate`` imports it, nothing below does.
 """
 

@@ -4,7 +4,7 @@ Trained by regression on batched simulated rollouts with the physical parameters
 training range widened by ``margin`` of its width on each side, acting with uniform random actions and,
 optionally, a given policy's actions (with exploration noise). The file ``estimator.pt`` holds tensors and
 plain values only, in the style of ``actor.pt``, and loads with ``torch.load(..., weights_only=True)``
-(:func:`hyperrl.policy.load_plain`).
+(:func:`hyperrl.common.files.load_plain`).
 """
 
 from __future__ import annotations
@@ -20,11 +20,10 @@ from torch import nn
 from torchrl.modules import MLP
 from tqdm.auto import tqdm
 
-from hyperrl.atomic import save_atomically
+from hyperrl.common.files import load_plain, save_atomically
 from hyperrl.envs import make_env
 from hyperrl.estimation.base import Estimator
 from hyperrl.estimation.common import DEFAULT_MARGIN, physical_index, widened_config
-from hyperrl.policy import load_plain
 
 __all__ = ["LearnedEstimator", "fit_estimator", "simulate_windows", "ESTIMATOR_FILE", "ESTIMATOR_FORMAT"]
 
@@ -113,12 +112,12 @@ class LearnedEstimator(Estimator):
         }
 
     def save(self, path: str | Path) -> None:
-        """Write the record atomically (:func:`hyperrl.atomic.save_atomically`: temporary file, fsync, rename)."""
+        """Write the record atomically (:func:`hyperrl.common.files.save_atomically`: temporary file, fsync, rename)."""
         save_atomically(self.record(), Path(path))
 
     @classmethod
     def load(cls, path: str | Path) -> LearnedEstimator:
-        """Read an ``estimator.pt`` (or the folder holding one) with :func:`hyperrl.policy.load_plain`.
+        """Read an ``estimator.pt`` (or the folder holding one) with :func:`hyperrl.common.files.load_plain`.
 
         ``weights_only=True``: a file holding anything but tensors and plain values is refused, before any of
         its objects is built, with a one-line ``ValueError``, as a damaged one is.

@@ -1,7 +1,7 @@
 """Turn run folders into the paper's tables (1–4) with interval estimates, and the learning-curve figures.
 
-Reads run folders only (``config.yaml``, ``metrics.csv``, ``summary.json``); it imports nothing else of the package
-but the command-line conventions of :mod:`hyperrl.cli`.
+Reads run folders only (``config.yaml``, ``metrics.csv``, ``summary.json``); of the package it imports only
+:mod:`hyperrl.common` (the one error, the command-line conventions, safe files, run-folder names).
 For each task (env) and protocol, one row per agent:
 
 - ``train_mean ± train_std``: over seeds, of the mean training-episode return, warm-up episodes excluded;
@@ -39,7 +39,7 @@ from __future__ import annotations
 from hyperrl.report.command import main
 from hyperrl.report.figures import agent_colors, plot_curves
 from hyperrl.report.markdown import format_comparisons, format_markdown
-from hyperrl.report.runs import AGENT_NOTES, AGENT_ORDER, REFERENCE_AGENT, Run, group_runs, load_runs, select_runs
+from hyperrl.report.runs import AGENT_NOTES, AGENT_ORDER, Run, group_runs, load_runs, select_runs
 from hyperrl.report.statistics import (
     DEFAULT_REPS,
     DEFAULT_SEED,
@@ -58,7 +58,6 @@ from hyperrl.report.tables import (
     PAPER_RESULTS,
     comparison_table,
     results_table,
-    write_csv,
 )
 
 # The names of the former single-module report, first those it exported, then its other public ones.
@@ -75,12 +74,10 @@ __all__ = [
     "COMPARISONS",
     "comparison_table",
     "format_markdown",
-    "write_csv",
     "plot_curves",
     "main",
     "AGENT_ORDER",
     "AGENT_NOTES",
-    "REFERENCE_AGENT",
     "PAPER_EPISODES",
     "DEFAULT_REPS",
     "DEFAULT_SEED",

@@ -1,28 +1,27 @@
 """Turn run folders into the paper's tables (1–4) with interval estimates, and the learning-curve figures.
 
 The command line of the report, ``python -m hyperrl.report ROOT... --out FOLDER``; bad input ends in one
-``error: ...`` line and exit code 2 before any work (:mod:`hyperrl.cli`).
+``error: ...`` line and exit code 2 before any work (:mod:`hyperrl.common.cli`).
 """
 
 from __future__ import annotations
 
 import argparse
-import os
-import shutil
 import sys
-import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import yaml
 from omegaconf.errors import OmegaConfBaseException
 
-from hyperrl.cli import OneLineArgumentParser, fail
+from hyperrl.common.cli import OneLineArgumentParser, check_output_folder
+from hyperrl.common.errors import ConfigError, fail
+from hyperrl.common.files import staged_outputs, write_csv
 from hyperrl.report.figures import plot_curves
 from hyperrl.report.markdown import format_comparisons, format_markdown
 from hyperrl.report.runs import load_runs, select_runs
 from hyperrl.report.statistics import DEFAULT_REPS, DEFAULT_SEED
-from hyperrl.report.tables import COMPARISON_COLUMNS, comparison_table, results_table, write_csv
+from hyperrl.report.tables import COLUMNS, COMPARISON_COLUMNS, EXTRA_COLUMNS, comparison_table, results_table
 
 __all__ = ["main"]
 
@@ -43,15 +42,10 @@ def _int_at_least(low: int) -> Callable[[str], int]:
 
 def _check_out(out: Path) -> None:
     """Fail before any work if ``out`` cannot become the output folder."""
-    if out.exists() and not out.is_dir():
-        fail(f"report: --out {out} is a file, not a folder")
-    existing = next(p for p in (out, *out.parents) if p.exists())
-    if not existing.is_dir():
-        fail(f"report: --out {out}: {existing} is a file, not a folder")
-    try:  # a real probe: permissions alone do not tell (read-only mounts, /proc)
-        os.rmdir(tempfile.mkdtemp(prefix=".report-probe-", dir=existing))
-    except OSError as err:
-        fail(f"report: --out {out}: cannot write in {existing} ({err.strerror})")
+    try:
+        check_output_folder(out)
+    except ConfigError as err:
+        fail(f"report: {err}")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -108,20 +102,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _write_report(out: Path, runs, table, comparisons, markdown: str, smooth: int) -> list[Path]:
-    out.parent.mkdir(parents=True, exist_ok=True)
-    # Everything goes to a scratch folder first, so an interrupted report never leaves half of its files.
-    scratch = Path(tempfile.mkdtemp(prefix=".report-", dir=out.parent))
-    try:
+    """Every file of the report, or none (:func:`~hyperrl.common.files.staged_outputs`); the paths written."""
+    with staged_outputs(out) as scratch:
         (scratch / "results.md").write_text(markdown + "\n")
-        write_csv(table, scratch / "results.csv")
+        write_csv(scratch / "results.csv", COLUMNS + EXTRA_COLUMNS, table)
         if comparisons:
-            write_csv(comparisons, scratch / "comparisons.csv", COMPARISON_COLUMNS)
+            write_csv(scratch / "comparisons.csv", COMPARISON_COLUMNS, comparisons)
         plot_curves(runs, scratch, smooth=smooth)
-        out.mkdir(exist_ok=True)
-        written = []
-        for path in sorted(scratch.iterdir()):
-            os.replace(path, out / path.name)
-            written.append(out / path.name)
-    finally:
-        shutil.rmtree(scratch, ignore_errors=True)
-    return written
+        names = sorted(path.name for path in scratch.iterdir())
+    return [out / name for name in names]

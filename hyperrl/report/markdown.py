@@ -7,7 +7,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from hyperrl.report.runs import AGENT_NOTES, REFERENCE_AGENT
+from hyperrl.common.run_folder import REFERENCE_AGENT
+from hyperrl.report.runs import AGENT_NOTES
 from hyperrl.report.statistics import DEFAULT_REPS, DEFAULT_SEED, MIN_SEEDS
 from hyperrl.report.tables import COMPARISONS, FEW_SEEDS, PAPER_EPISODES
 

@@ -18,12 +18,11 @@ from pathlib import Path
 import numpy as np
 from omegaconf import OmegaConf
 
-from hyperrl.protocol import agent_label
+from hyperrl.common.run_folder import agent_label
 
 __all__ = [
     "AGENT_ORDER",
     "AGENT_NOTES",
-    "REFERENCE_AGENT",
     "Run",
     "load_runs",
     "select_runs",
@@ -47,7 +46,6 @@ AGENT_ORDER = [
     "hyperl_sac",
 ]
 
-REFERENCE_AGENT = "hyperl"
 
 # Agents tuned differently from the paper's comparison; the table says so next to their rows.
 AGENT_NOTES = {

@@ -13,15 +13,14 @@ comparisons it is to answer.
 
 from __future__ import annotations
 
-import csv
 import math
 from collections.abc import Iterable, Sequence
-from pathlib import Path
 
 import numpy as np
 from tqdm.auto import tqdm
 
-from hyperrl.report.runs import REFERENCE_AGENT, Run, group_runs
+from hyperrl.common.run_folder import REFERENCE_AGENT
+from hyperrl.report.runs import Run, group_runs
 from hyperrl.report.statistics import (
     DEFAULT_REPS,
     DEFAULT_SEED,
@@ -41,7 +40,6 @@ __all__ = [
     "FEW_SEEDS",
     "results_table",
     "comparison_table",
-    "write_csv",
 ]
 
 PAPER_EPISODES = 2000
@@ -275,22 +273,3 @@ def _budget(group: Sequence[Run]) -> int:
     """The training budget in episodes (the protocol's ``total_episodes``); batched envs may overshoot it a little."""
     budgets = {int(r.protocol_settings.get("total_episodes") or r.episode.max()) for r in group}
     return max(budgets)
-
-
-def write_csv(
-    table: Sequence[dict[str, object]], path: str | Path, columns: Sequence[str] = COLUMNS + EXTRA_COLUMNS
-) -> Path:
-    """The table as CSV (:data:`COLUMNS`, then the extra columns, by default); empty cells where a value is missing."""
-    path = Path(path)
-    with open(path, "w", newline="") as fh:
-        writer = csv.DictWriter(fh, columns)
-        writer.writeheader()
-        for row in table:
-            writer.writerow(
-                {
-                    k: "" if isinstance(v, float) and math.isnan(v) else v
-                    for k, v in row.items()
-                    if k in writer.fieldnames
-                }
-            )
-    return path

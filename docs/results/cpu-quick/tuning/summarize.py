@@ -46,9 +46,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
 
-from hyperrl.protocol import Protocol  # noqa: E402
 from hyperrl.report.runs import agent_sort_key, load_runs  # noqa: E402
 from hyperrl.report.statistics import MIN_SEEDS, iqm_with_interval, probability_of_improvement  # noqa: E402
+from hyperrl.training.protocol import Protocol  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 TUNING_SEEDS = (100, 101, 102)

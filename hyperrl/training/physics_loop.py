@@ -1,14 +1,14 @@
-"""The SHAC loop (:mod:`hyperrl.shac`): windows through the physics, in the trainer's run folder, with exact resume.
+"""The SHAC loop (:mod:`hyperrl.agents.shac`): windows through the physics, in a run folder, with exact resume.
 
-:func:`train_through_physics` is what :func:`hyperrl.trainer.train` runs for a SHAC agent, after the same checks,
+:func:`train_through_physics` is what :func:`hyperrl.training.train.train` runs for a SHAC agent, after the same checks,
 resume decision and folder lock as every run. Read it top to bottom: build the pieces (:func:`build_pieces`,
 restoring a checkpoint), then repeat SHAC's iteration over windows of ``h`` steps of ``N`` episodes:
 
-1. :func:`~hyperrl.shac.rollout_window` through the differentiable transition;
+1. :func:`~hyperrl.agents.shac.rollout_window` through the differentiable transition;
 2. :func:`actor_step`: one gradient step of the actor on the window's return, the gradient norm clipped;
 3. :func:`fit_value`: the value critic fit to the detached window's TD(lambda) targets, then the target update;
 4. :func:`finish_episodes`: the episodes that ended go to ``metrics.csv`` and their rows start new ones;
-5. :func:`~hyperrl.evaluation.evaluate_when_due` (every ``eval_every`` episodes and after the last), checkpoint.
+5. :func:`~hyperrl.training.run.evaluate_when_due` (every ``eval_every`` episodes and after the last), checkpoint.
 
 The run writes what every run writes (``config.yaml``, ``metrics.csv`` with a row per training episode,
 ``actor.pt``, ``checkpoint.pt``, ``summary.json``), so evaluation, reports, planners and robustness read it
@@ -25,18 +25,14 @@ from typing import Any
 import torch
 from tensordict import TensorDict, TensorDictBase
 
+from hyperrl.agents.shac import ShacAgent, WindowStart, rollout_window
 from hyperrl.envs import ParametricEnv
-from hyperrl.evaluation import evaluate_when_due
-from hyperrl.persistence import (
-    NewEpisodes,
-    Progress,
-    episode_rows,
-    write_summary,
-)
-from hyperrl.run import (
-    Run,
+from hyperrl.training.persistence import NewEpisodes, Progress, episode_rows, write_summary
+from hyperrl.training.run import (
     RunPieces,
+    TrainingRun,
     close_logs,
+    evaluate_when_due,
     log_rows,
     open_logs,
     open_run_folder,
@@ -45,7 +41,6 @@ from hyperrl.run import (
     save_run_state,
     show_progress,
 )
-from hyperrl.shac import ShacAgent, WindowStart, rollout_window
 
 __all__ = ["train_through_physics", "EpisodeRows", "actor_step", "fit_value"]
 
@@ -92,7 +87,7 @@ class Pieces(RunPieces):
 
 
 def train_through_physics(
-    run: Run, env: ParametricEnv, eval_env: ParametricEnv, agent: ShacAgent, checkpoint: dict[str, Any] | None
+    run: TrainingRun, env: ParametricEnv, eval_env: ParametricEnv, agent: ShacAgent, checkpoint: dict[str, Any] | None
 ) -> dict[str, Any]:
     """Train a SHAC agent: windows through the physics until ``total_episodes`` episodes have ended."""
     pieces = build_pieces(run, env, eval_env, agent, checkpoint)
@@ -125,7 +120,7 @@ def train_through_physics(
 
 
 def build_pieces(
-    run: Run, env: ParametricEnv, eval_env: ParametricEnv, agent: ShacAgent, checkpoint: dict[str, Any] | None
+    run: TrainingRun, env: ParametricEnv, eval_env: ParametricEnv, agent: ShacAgent, checkpoint: dict[str, Any] | None
 ) -> Pieces:
     """Write the config, build the optimisers and the episode rows, or restore all of them from the checkpoint.
 
@@ -214,6 +209,6 @@ def finish_episodes(pieces: Pieces, window: TensorDictBase) -> NewEpisodes:
     return episodes
 
 
-def save_checkpoint(run: Run, pieces: Pieces) -> None:
+def save_checkpoint(run: TrainingRun, pieces: Pieces) -> None:
     """``actor.pt``, then ``checkpoint.pt`` at a window's end: the episodes in flight take the buffer's place."""
     save_run_state(run, pieces, {"rows": pieces.rows.state_dict()}, rng={"env": pieces.env.get_rng_state()})

@@ -1,11 +1,12 @@
 """A checked training run and what both training loops share: the run folder's files, loggers and checkpoint.
 
-:func:`hyperrl.trainer.prepare_run` makes a :class:`Run` after every check; the replay-buffer loop
-(:mod:`hyperrl.trainer`) and the loop through the physics (:mod:`hyperrl.shac_training`) both take it. Each
+:func:`hyperrl.training.train.prepare_run` makes a :class:`TrainingRun` after every check; the replay-buffer loop
+(:mod:`~hyperrl.training.replay_loop`) and the loop through the physics (:mod:`~hyperrl.training.physics_loop`)
+both take it. Each
 loop's pieces extend :class:`RunPieces`, and both write through the same steps:
 
 - :func:`open_run_folder` and :func:`open_logs` to start;
-- :func:`log_rows` and :func:`show_progress` at each iteration;
+- :func:`evaluate_when_due`, :func:`log_rows` and :func:`show_progress` at each iteration;
 - :func:`save_run_state` for ``actor.pt`` and ``checkpoint.pt``;
 - :func:`restore_training_state` and :func:`restore_torch_rng` on resume;
 - :func:`close_logs` at the end.
@@ -19,17 +20,19 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from torchrl.envs import EnvBase
 
-from hyperrl.agents import env_dims
+from hyperrl.agents.base import env_dims
+from hyperrl.agents.policy import policy_record, save_policy
+from hyperrl.common.run_folder import CHECKPOINT_FILE, METRICS_FILE, POLICY_FILE
 from hyperrl.envs import ParametricEnv
-from hyperrl.evaluation import eval_seed, random_policy_return
-from hyperrl.loggers import ProgressBar, WandbRun
-from hyperrl.persistence import CHECKPOINT, METRICS, MetricsCSV, Progress, write_checkpoint, write_config
-from hyperrl.policy import POLICY_FILE, policy_record, save_policy
-from hyperrl.protocol import Protocol
+from hyperrl.evaluation.rollouts import eval_seed, evaluate, random_policy_return
+from hyperrl.training.loggers import ProgressBar, WandbRun
+from hyperrl.training.persistence import MetricsCSV, NewEpisodes, Progress, write_checkpoint, write_config
+from hyperrl.training.protocol import Protocol
 
 __all__ = [
-    "Run",
+    "TrainingRun",
     "RunPieces",
     "open_run_folder",
     "open_logs",
@@ -39,11 +42,12 @@ __all__ = [
     "restore_training_state",
     "restore_torch_rng",
     "close_logs",
+    "evaluate_when_due",
 ]
 
 
 @dataclass
-class Run:
+class TrainingRun:
     """A checked run: its resolved config (what ``config.yaml`` and the checkpoint record) and what it implies."""
 
     config: dict[str, Any]
@@ -64,11 +68,16 @@ class Run:
 
     @property
     def checkpoint_path(self) -> Path:
-        return self.run_dir / CHECKPOINT
+        return self.run_dir / CHECKPOINT_FILE
 
     @property
     def reset_at_each_iter(self) -> bool:
         return self.config["collector"]["reset_at_each_iter"]
+
+    @property
+    def two_stage(self) -> bool:
+        """Whether the policy learns from what it would see in deployment (noisy or estimated mu), not the truth."""
+        return str(self.config.get("params_source", "true")) != "true"
 
 
 @dataclass
@@ -85,7 +94,7 @@ class RunPieces:
     bar: ProgressBar
 
 
-def open_run_folder(run: Run, checkpoint: dict[str, Any] | None) -> WandbRun:
+def open_run_folder(run: TrainingRun, checkpoint: dict[str, Any] | None) -> WandbRun:
     """Create the folder, write ``config.yaml`` and open the W&B run (the checkpoint's, on resume)."""
     config = run.config
     run.run_dir.mkdir(parents=True, exist_ok=True)
@@ -98,11 +107,11 @@ def open_run_folder(run: Run, checkpoint: dict[str, Any] | None) -> WandbRun:
 
 
 def open_logs(
-    run: Run, eval_env: ParametricEnv, progress: Progress, wandb: WandbRun, resumed: bool
+    run: TrainingRun, eval_env: ParametricEnv, progress: Progress, wandb: WandbRun, resumed: bool
 ) -> tuple[MetricsCSV, ProgressBar]:
     """``metrics.csv`` (cut back to the checkpoint's rows on resume), the random-policy reference and the bar."""
     progress.wandb_id = wandb.id
-    metrics = MetricsCSV(run.run_dir / METRICS, keep_rows=progress.rows if resumed else None)
+    metrics = MetricsCSV(run.run_dir / METRICS_FILE, keep_rows=progress.rows if resumed else None)
     if progress.random_return is None:
         progress.random_return = random_policy_return(eval_env, run.seed, run.device)
     bar = ProgressBar(
@@ -134,7 +143,7 @@ def show_progress(pieces: RunPieces, new_episodes: int, frames: int, seconds: fl
 
 
 def save_run_state(
-    run: Run, pieces: RunPieces, buffer: dict[str, Any], rng: dict[str, Any], **policy_extra: Any
+    run: TrainingRun, pieces: RunPieces, buffer: dict[str, Any], rng: dict[str, Any], **policy_extra: Any
 ) -> None:
     """Write ``actor.pt``, then ``checkpoint.pt``: everything to continue exactly from the next iteration.
 
@@ -185,3 +194,27 @@ def close_logs(pieces: RunPieces) -> None:
     """Close the bar and the W&B run."""
     pieces.bar.close()
     pieces.wandb.close()
+
+
+def evaluate_when_due(
+    eval_env: EnvBase, actor: Any, seed: int, progress: Progress, protocol: Protocol, episodes: NewEpisodes
+) -> dict[str, float]:
+    """Evaluate ``actor`` when the new ``episodes`` cross a multiple of ``eval_every``, and after the last one.
+
+    Returns the evaluation's ``metrics.csv`` columns (empty when none was due) and records it in ``progress``.
+    Both training loops evaluate by this rule, on the evaluation env of seed :func:`eval_seed`.
+    """
+    every = protocol.eval_every
+    crossed = episodes.first // every < progress.episodes // every
+    final = progress.episodes >= protocol.total_episodes
+    if not episodes.count or not (crossed or final):
+        return {}
+    returns = evaluate(eval_env, actor, seed)
+    columns = {
+        "eval_return_mean": float(returns["return"].mean()),
+        "eval_return_std": float(returns["return"].std(unbiased=False)),
+    }
+    progress.evaluations.append(
+        {"episode": progress.episodes, **columns, "eval_state_cost": float(returns["state_cost"].mean())}
+    )
+    return columns

@@ -1,4 +1,4 @@
-"""Writes that leave the old file or the new one, never half of one, and no temporary file when they fail.
+"""Safe files: writes that leave the old file or the new one, never half of one, and reads of plain values only.
 
 Every file a run, an evaluation or a report writes goes through :func:`replacing` (a temporary name beside the
 file, renamed onto it at the end). A failing write (no space, a file-size limit, no permission) removes the
@@ -9,15 +9,28 @@ message of a command names the file the user knows.
 from __future__ import annotations
 
 import csv
+import math
 import os
-from collections.abc import Iterator
+import pickle
+import shutil
+import tempfile
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import torch
 
-__all__ = ["replacing", "write_atomically", "save_atomically", "fsync_folder", "write_csv", "save_figure"]
+__all__ = [
+    "replacing",
+    "write_atomically",
+    "save_atomically",
+    "fsync_folder",
+    "write_csv",
+    "save_figure",
+    "staged_outputs",
+    "load_plain",
+]
 
 
 @contextmanager
@@ -78,20 +91,29 @@ def write_atomically(path: Path, data: bytes, durable: bool = True) -> None:
         fsync_folder(path.parent)
 
 
-def write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> None:
-    """``header`` and ``rows`` as a CSV file at ``path``, through :func:`replacing`.
+def write_csv(path: Path, columns: Sequence[str], rows: Iterable[Sequence[Any] | Mapping[str, Any]]) -> None:
+    """``rows`` under the header ``columns`` as a CSV file at ``path``, through :func:`replacing`: the one CSV writer.
+
+    A row is a sequence in the columns' order, or a mapping read by column (missing keys and other keys are left
+    out). A missing value (``None``, or a float NaN) is an empty cell.
 
     Example:
         >>> import tempfile
         >>> path = Path(tempfile.mkdtemp()) / "table.csv"
-        >>> write_csv(path, ["a", "b"], [[1, 2]])
+        >>> write_csv(path, ["a", "b"], [[1, 2], {"b": float("nan"), "a": 3, "c": 4}])
         >>> path.read_text().splitlines()
-        ['a,b', '1,2']
+        ['a,b', '1,2', '3,']
     """
     with replacing(path) as tmp, open(tmp, "w", newline="") as fh:
         writer = csv.writer(fh)
-        writer.writerow(header)
-        writer.writerows(rows)
+        writer.writerow(columns)
+        for row in rows:
+            values = [row.get(column) for column in columns] if isinstance(row, Mapping) else row
+            writer.writerow(["" if _missing(value) else value for value in values])
+
+
+def _missing(value: Any) -> bool:
+    return value is None or (isinstance(value, float) and math.isnan(value))
 
 
 def save_figure(fig: Any, path: Path, dpi: int = 110) -> None:
@@ -151,3 +173,74 @@ def save_atomically(obj: Any, path: Path) -> None:
         fh.flush()
         os.fsync(fh.fileno())
     fsync_folder(path.parent)
+
+
+@contextmanager
+def staged_outputs(out: Path) -> Iterator[Path]:
+    """A scratch folder beside ``out`` to write a command's outputs into; they move into ``out`` when the block ends.
+
+    All or nothing: if the block fails, ``out`` is left as it was and the scratch folder is removed. Every command
+    line that writes a folder of outputs (``--out``) writes through it.
+
+    Example:
+        >>> import tempfile
+        >>> out = Path(tempfile.mkdtemp()) / "maps"
+        >>> with staged_outputs(out) as scratch:
+        ...     _ = (scratch / "a.csv").write_text("x")
+        >>> sorted(p.name for p in out.iterdir()), sorted(p.name for p in out.parent.iterdir())
+        (['a.csv'], ['maps'])
+    """
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    scratch = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
+    try:
+        yield scratch
+        _move_into(scratch, out)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _move_into(source: Path, target: Path) -> None:
+    target.mkdir(parents=True, exist_ok=True)
+    for item in sorted(source.iterdir()):
+        if item.is_dir():
+            _move_into(item, target / item.name)
+        else:
+            os.replace(item, target / item.name)
+
+
+def load_plain(path: Path, what: str, map_location: torch.device | str = "cpu") -> Any:
+    """``torch.load(path, weights_only=True)``: tensors and plain values only, so the file cannot run code.
+
+    A file that holds anything else (a pickled object, which on loading could run whatever it names) is
+    refused with a one-line ``ValueError`` naming the file and ``what`` it should have been, before any of
+    its objects is built. A damaged file is a one-line ``ValueError`` too.
+
+    Example:
+        >>> import tempfile, torch
+        >>> path = Path(tempfile.mkdtemp()) / "actor.pt"
+        >>> torch.save({"format": 1, "weights": torch.zeros(2)}, path)
+        >>> load_plain(path, "a hyperrl policy file")["weights"]
+        tensor([0., 0.])
+        >>> torch.save({"format": 1, "obj": Path(".")}, path)
+        >>> try:
+        ...     load_plain(path, "a hyperrl policy file")
+        ... except ValueError as err:
+        ...     print(str(err).split(" is ", 1)[1])
+        not a hyperrl policy file: it holds objects other than tensors and plain values
+    """
+    path = Path(path)
+    if path.stat().st_size == 0:
+        raise ValueError(f"{path} is empty (its write was cut off)")
+    try:
+        return torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as err:
+        if "global" in str(err).lower():  # the unpickler met a class or function: an object, not plain data
+            raise ValueError(f"{path} is not {what}: it holds objects other than tensors and plain values") from None
+        raise ValueError(f"{path} is damaged or truncated ({type(err).__name__}: {_first_sentence(err)})") from None
+    except Exception as err:  # torch.load fails on damaged files with RuntimeError, EOFError, ...
+        raise ValueError(f"{path} is damaged or truncated ({type(err).__name__}: {_first_sentence(err)})") from None
+
+
+def _first_sentence(err: BaseException) -> str:
+    return " ".join(str(err).split()).split(". ")[0][:160]  # torch's first sentence says what failed

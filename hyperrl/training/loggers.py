@@ -1,6 +1,7 @@
 """Where a training run reports as it goes: Weights & Biases (:class:`WandbRun`), the tqdm bar (:class:`ProgressBar`).
 
-Neither affects what a run computes or writes to its folder (:mod:`hyperrl.persistence` does that): both only show.
+Neither affects what a run computes or writes to its folder (:mod:`hyperrl.training.persistence` does that): both
+only show.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
-from hyperrl.protocol import ConfigError
+from hyperrl.common.errors import ConfigError
 
 __all__ = ["WANDB_MODES", "ProgressBar", "WandbRun", "check_wandb_mode"]
 

@@ -1,39 +1,16 @@
-"""The contract of a run: :class:`Protocol` (how long to train, how often to evaluate) and :class:`ConfigError`.
+"""The contract of a run: :class:`Protocol`, how long to train and how often to evaluate, with its cross-field checks.
 
-The bottom of the trainer's layer: :mod:`hyperrl.config_schema` builds its Hydra schema from :class:`Protocol`,
-and the trainer, :mod:`hyperrl.persistence` and :mod:`hyperrl.loggers` raise :class:`ConfigError` for bad input.
-It imports nothing of the package, so that both can depend on it without an import circle.
+:mod:`hyperrl.training.config_schema` builds the protocol's Hydra schema from it.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass, fields
-from typing import Any
 
-__all__ = ["ConfigError", "Protocol", "agent_label"]
+from hyperrl.common.errors import ConfigError
 
-
-def agent_label(config: Mapping[str, Any]) -> str:
-    """How tables and figures name a run's agent: its name, plus what differs from a default run.
-
-    ``hyperl``; ``hyperl_bf16`` (``precision=bf16``); ``hyperl_noisy0.2`` and ``hyperl_learned``
-    (two-stage training, ``params_source=noisy:0.2`` or ``learned:PATH``).
-    """
-    label = str(config["agent"]["name"])
-    precision = str(config.get("precision", "fp32"))
-    if precision != "fp32":
-        label += f"_{precision}"
-    source = str(config.get("params_source", "true"))
-    if source != "true":
-        kind, _, value = source.partition(":")
-        label += f"_{kind}" + (value if kind == "noisy" else "")
-    return label
-
-
-class ConfigError(ValueError):
-    """Bad user input, reported in one line before any work starts."""
+__all__ = ["Protocol"]
 
 
 @dataclass

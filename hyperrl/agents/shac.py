@@ -25,7 +25,7 @@ Two choices of our own (``docs/physics.md`` says why):
 Example:
     >>> import torch
     >>> from hyperrl.envs import GyreEnv
-    >>> from hyperrl.shac import WindowStart, build_shac_agent, rollout_window
+    >>> from hyperrl.agents.shac import WindowStart, build_shac_agent, rollout_window
     >>> env = GyreEnv(batch_size=[8], seed=0)
     >>> agent = build_shac_agent("shac", env, {"hidden": [16, 16], "window": 4})
     >>> td = env.reset()
@@ -50,7 +50,8 @@ from tensordict.nn import TensorDictModule
 from torchrl.objectives import LossModule, SoftUpdate, ValueEstimators
 from torchrl.objectives.value import TDLambdaEstimator
 
-from hyperrl.agents import AgentConfig, agent_config, build_actor, env_dims
+from hyperrl.agents.base import build_actor, env_dims
+from hyperrl.agents.config import AgentConfig, agent_config
 from hyperrl.envs import ParametricEnv
 from hyperrl.nets import hyper_value, mlp_value
 from hyperrl.nets.precision import set_precision

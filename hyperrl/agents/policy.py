@@ -8,7 +8,6 @@ The file needs neither Hydra nor the training checkpoint, and loads on any devic
 
 from __future__ import annotations
 
-import pickle
 from collections.abc import Mapping
 from dataclasses import asdict
 from pathlib import Path
@@ -17,15 +16,15 @@ from typing import Any
 import torch
 from tensordict.nn import TensorDictModule
 
-from hyperrl.agents import AGENTS, AgentConfig, build_actor, build_agent
-from hyperrl.atomic import save_atomically
+from hyperrl.agents.base import build_actor, build_agent
+from hyperrl.agents.config import AGENTS, AgentConfig
+from hyperrl.common.files import load_plain, save_atomically
+from hyperrl.common.run_folder import CHECKPOINT_FILE, POLICY_FILE
 from hyperrl.envs import make_env
 from hyperrl.nets.precision import set_precision
 
 __all__ = [
-    "POLICY_FILE",
     "POLICY_FORMAT",
-    "CHECKPOINT_FILE",
     "CHECKPOINT_VERSION",
     "CHECKPOINT_KEYS",
     "policy_record",
@@ -33,54 +32,14 @@ __all__ = [
     "load_policy",
     "read_policy_record",
     "read_checkpoint",
-    "load_plain",
 ]
 
-POLICY_FILE = "actor.pt"
 POLICY_FORMAT = 1  # bump when the record's layout changes; load_policy refuses other versions
-CHECKPOINT_FILE = "checkpoint.pt"
 # The format of what the trainer writes to checkpoint.pt, stored in it as "version". Bump it with any change that
 # an older trainer could not resume from. A checkpoint without the key predates the key: the format is 1.
 CHECKPOINT_VERSION = 1
 CHECKPOINT_KEYS = ("config", "loss", "optimizers", "buffer", "rng", "progress")
 _REMEDY = "restore a good copy, or remove the file to start the run over"
-
-
-def load_plain(path: Path, what: str, map_location: torch.device | str = "cpu") -> Any:
-    """``torch.load(path, weights_only=True)``: tensors and plain values only, so the file cannot run code.
-
-    A file that holds anything else (a pickled object, which on loading could run whatever it names) is
-    refused with a one-line ``ValueError`` naming the file and ``what`` it should have been, before any of
-    its objects is built. A damaged file is a one-line ``ValueError`` too.
-
-    Example:
-        >>> import tempfile, torch
-        >>> path = Path(tempfile.mkdtemp()) / "actor.pt"
-        >>> torch.save({"format": 1, "weights": torch.zeros(2)}, path)
-        >>> load_plain(path, "a hyperrl policy file")["weights"]
-        tensor([0., 0.])
-        >>> torch.save({"format": 1, "obj": Path(".")}, path)
-        >>> try:
-        ...     load_plain(path, "a hyperrl policy file")
-        ... except ValueError as err:
-        ...     print(str(err).split(" is ", 1)[1])
-        not a hyperrl policy file: it holds objects other than tensors and plain values
-    """
-    path = Path(path)
-    if path.stat().st_size == 0:
-        raise ValueError(f"{path} is empty (its write was cut off)")
-    try:
-        return torch.load(path, map_location=map_location, weights_only=True)
-    except pickle.UnpicklingError as err:
-        if "global" in str(err).lower():  # the unpickler met a class or function: an object, not plain data
-            raise ValueError(f"{path} is not {what}: it holds objects other than tensors and plain values") from None
-        raise ValueError(f"{path} is damaged or truncated ({type(err).__name__}: {_first_sentence(err)})") from None
-    except Exception as err:  # torch.load fails on damaged files with RuntimeError, EOFError, ...
-        raise ValueError(f"{path} is damaged or truncated ({type(err).__name__}: {_first_sentence(err)})") from None
-
-
-def _first_sentence(err: BaseException) -> str:
-    return " ".join(str(err).split()).split(". ")[0][:160]  # torch's first sentence says what failed
 
 
 def read_checkpoint(path: str | Path, map_location: torch.device | str = "cpu") -> dict[str, Any]:
@@ -90,11 +49,11 @@ def read_checkpoint(path: str | Path, map_location: torch.device | str = "cpu") 
     """
     path = Path(path)
     try:
-        checkpoint = load_plain(path, "a checkpoint written by hyperrl.trainer.train", map_location)
+        checkpoint = load_plain(path, "a checkpoint written by hyperrl.training", map_location)
     except ValueError as err:
         raise ValueError(f"{err}: {_REMEDY}") from None
     if not isinstance(checkpoint, dict) or not set(CHECKPOINT_KEYS) <= set(checkpoint):
-        raise ValueError(f"{path} is not a checkpoint written by hyperrl.trainer.train: {_REMEDY}")
+        raise ValueError(f"{path} is not a checkpoint written by hyperrl.training: {_REMEDY}")
     version = checkpoint.get("version", 1)
     if version != CHECKPOINT_VERSION:
         raise ValueError(

@@ -1,6 +1,6 @@
 """The data side of training: the ``Collector`` that rolls out the batched env, and the replay buffer it fills.
 
-:func:`make_collector` builds the TorchRL ``Collector`` of :func:`hyperrl.trainer.train` (and of
+:func:`make_collector` builds the TorchRL ``Collector`` of :func:`hyperrl.training.train.train` (and of
 ``benchmarks/collect.py``), :func:`reset_if_mid_episode` keeps its collections to whole episodes, and
 :func:`make_replay_buffer` holds the transitions, with the :data:`BUFFER_KEYS` that the updates read.
 """

@@ -1,10 +1,10 @@
 """What a training run leaves in its folder, and how it is written so that a kill at any moment loses nothing.
 
 A run folder holds ``config.yaml`` (the resolved config, written first), ``metrics.csv`` (:class:`MetricsCSV`,
-one row per training episode), ``actor.pt`` (:mod:`hyperrl.policy`), ``checkpoint.pt`` (:func:`write_checkpoint`
+one row per training episode), ``actor.pt`` (:mod:`hyperrl.agents.policy`), ``checkpoint.pt`` (:func:`write_checkpoint`
 and :func:`load_checkpoint`: everything needed to continue exactly, counters in :class:`Progress`) and, once the
 run has finished, ``summary.json`` (:func:`write_summary`). Every file is replaced atomically
-(:func:`atomic_save`) or appended and fsynced, so a killed run resumes from its last checkpoint.
+(``save_atomically``) or appended and fsynced, so a killed run resumes from its last checkpoint.
 :func:`config_differences` and :func:`same_run` decide whether a folder's run is the one a config describes;
 :func:`remove_run` removes a run as a whole (``overwrite=true``).
 """
@@ -25,24 +25,20 @@ from typing import Any
 import torch
 from omegaconf import OmegaConf
 
-from hyperrl.atomic import replacing, save_atomically, write_atomically
-from hyperrl.machine import machine_record
-from hyperrl.policy import CHECKPOINT_FILE, CHECKPOINT_KEYS, CHECKPOINT_VERSION, POLICY_FILE, read_checkpoint
-from hyperrl.protocol import ConfigError, Protocol
+from hyperrl.agents.policy import CHECKPOINT_VERSION, read_checkpoint
+from hyperrl.common.errors import ConfigError
+from hyperrl.common.files import replacing, save_atomically, write_atomically
+from hyperrl.common.machine import machine_record
+from hyperrl.common.run_folder import CONFIG_FILE, RUN_FILES, SUMMARY_FILE
+from hyperrl.training.protocol import Protocol
 
 __all__ = [
-    "CHECKPOINT",
-    "CHECKPOINT_KEYS",
-    "CHECKPOINT_VERSION",
-    "CONFIG",
-    "METRICS",
     "METRIC_COLUMNS",
-    "SUMMARY",
     "MetricsCSV",
+    "NewEpisodes",
     "Progress",
-    "RUN_FILES",
-    "atomic_save",
     "config_differences",
+    "episode_rows",
     "finished_summary",
     "load_checkpoint",
     "recorded_config",
@@ -68,12 +64,6 @@ METRIC_COLUMNS = [
     "updates",
     "seconds",
 ]
-CONFIG = "config.yaml"
-# checkpoint.pt's name and format (CHECKPOINT_VERSION, CHECKPOINT_KEYS) live in hyperrl.policy, which reads the
-# file too (the policy of a folder without actor.pt), under the same checks; they are re-exported here.
-CHECKPOINT = CHECKPOINT_FILE
-METRICS = "metrics.csv"
-SUMMARY = "summary.json"
 
 
 @dataclass
@@ -92,15 +82,6 @@ class Progress:
 
 
 # ---------------------------------------------------------------------------- checkpoint.pt
-def atomic_save(obj: Any, path: Path) -> None:
-    """Write to a temporary file, fsync, then rename: a crash leaves the old checkpoint or the new one.
-
-    A failing write (no space, a file-size limit, no permission) raises ``OSError`` naming ``path``; the
-    previous file stays intact and no temporary file is left (:func:`hyperrl.atomic.save_atomically`).
-    """
-    save_atomically(obj, path)
-
-
 def write_checkpoint(
     path: Path,
     *,
@@ -112,7 +93,7 @@ def write_checkpoint(
     progress: Progress,
 ) -> None:
     """Write ``checkpoint.pt`` (format :data:`CHECKPOINT_VERSION`) atomically: state dicts, RNG states, counters."""
-    atomic_save(
+    save_atomically(
         {
             "version": CHECKPOINT_VERSION,
             "config": config,
@@ -129,7 +110,7 @@ def write_checkpoint(
 def load_checkpoint(path: Path, device: torch.device | str = "cpu") -> dict[str, Any]:
     """Read ``checkpoint.pt``; a damaged one, or one of another format version, is a one-line :class:`ConfigError`.
 
-    It loads with ``weights_only=True`` (:func:`hyperrl.policy.read_checkpoint`): a file that holds anything but
+    It loads with ``weights_only=True`` (:func:`hyperrl.agents.policy.read_checkpoint`): a file that holds anything but
     tensors and plain values is refused before any of its objects is built, so it cannot run code. Only reads:
     the run folder is left as it is, so that a good copy can be put back.
     """
@@ -230,7 +211,7 @@ def _fmt(value: Any) -> Any:
 # ---------------------------------------------------------------------------- config.yaml, summary.json
 def write_config(run_dir: Path, config: dict[str, Any]) -> None:
     """Write the run's resolved config as ``config.yaml``: the file a run re-runs from."""
-    write_atomically(run_dir / CONFIG, OmegaConf.to_yaml(OmegaConf.create(config)).encode(), durable=False)
+    write_atomically(run_dir / CONFIG_FILE, OmegaConf.to_yaml(OmegaConf.create(config)).encode(), durable=False)
 
 
 def write_summary(
@@ -252,9 +233,9 @@ def write_summary(
         "evaluations": evaluations,
         "protocol": asdict(protocol),
         "code": _code_version(),
-        "machine": machine_record(),  # whether another machine's rerun owes bit-for-bit equality (hyperrl.machine)
+        "machine": machine_record(),  # whether another machine's rerun owes bit-for-bit equality
     }
-    write_atomically(run_dir / SUMMARY, json.dumps(summary, indent=2).encode(), durable=False)
+    write_atomically(run_dir / SUMMARY_FILE, json.dumps(summary, indent=2).encode(), durable=False)
     return summary
 
 
@@ -271,7 +252,6 @@ def _code_version() -> str | None:
 
 
 # ---------------------------------------------------------------------------- is it the same run?
-RUN_FILES = (SUMMARY, POLICY_FILE, CHECKPOINT, METRICS, CONFIG)  # what a run writes; removal goes in this order
 _COMPARED_TOP = (("seed", None), ("precision", "fp32"), ("params_source", "true"))
 _COMPARED_SECTIONS = ("env", "agent", "protocol")
 
@@ -316,7 +296,7 @@ def same_run(previous: dict[str, Any], current: dict[str, Any]) -> bool:
 
 def recorded_config(run_dir: Path) -> dict[str, Any] | None:
     """The resolved config of the run in ``run_dir`` (its ``config.yaml``), ``None`` where there is none."""
-    path = run_dir / CONFIG
+    path = run_dir / CONFIG_FILE
     if not path.exists():
         return None
     try:
@@ -345,7 +325,7 @@ def remove_run(run_dir: Path) -> None:
 
 def finished_summary(run_dir: Path) -> dict[str, Any] | None:
     """The summary of a finished run in ``run_dir`` (``None`` if there is none), marked ``skipped``."""
-    summary_path = run_dir / SUMMARY
+    summary_path = run_dir / SUMMARY_FILE
     if not summary_path.exists():
         return None
     return json.loads(summary_path.read_text()) | {"skipped": True}

@@ -1,25 +1,16 @@
-"""The conventions every command-line entry point shares: bad input is one line ``error: …``, exit code 2."""
+"""What every command line shares: an argument parser whose errors are one line, and a probe of ``--out``."""
 
 from __future__ import annotations
 
 import argparse
 import os
-import sys
 import tempfile
 from pathlib import Path
 from typing import NoReturn
 
-__all__ = ["UsageError", "OneLineArgumentParser", "fail", "os_error", "check_output_folder"]
+from hyperrl.common.errors import ConfigError, fail, os_error
 
-
-class UsageError(ValueError):
-    """Bad input from the command line, reported as one line before any work starts."""
-
-
-def fail(message: str) -> NoReturn:
-    """Print ``error: message`` on stderr (one line) and exit with code 2."""
-    print(f"error: {' '.join(str(message).split())}", file=sys.stderr)
-    sys.exit(2)
+__all__ = ["OneLineArgumentParser", "check_output_folder"]
 
 
 class OneLineArgumentParser(argparse.ArgumentParser):
@@ -36,13 +27,8 @@ class OneLineArgumentParser(argparse.ArgumentParser):
         fail(f"{self.prog}: {message}")
 
 
-def os_error(err: OSError) -> str:
-    """``[Errno 28] No space left on device``: the OS error without the file name (the caller names the file)."""
-    return f"[Errno {err.errno}] {err.strerror}" if err.errno is not None else str(err)
-
-
 def check_output_folder(folder: Path, option: str = "--out") -> None:
-    """Raise :class:`UsageError` now, before any work, if ``folder`` cannot be created or written to.
+    """Raise :class:`ConfigError` now, before any work, if ``folder`` cannot be created or written to.
 
     It probes by creating (and at once removing) an empty folder in the nearest existing ancestor, so it
     leaves nothing behind, and it also catches what permission bits do not show (``/proc``, a read-only mount).
@@ -50,7 +36,7 @@ def check_output_folder(folder: Path, option: str = "--out") -> None:
     Example:
         >>> try:
         ...     check_output_folder(Path("/proc/hyperrl-out"))
-        ... except UsageError as err:
+        ... except ConfigError as err:
         ...     print(err)
         --out /proc/hyperrl-out cannot be created: [Errno 2] No such file or directory
     """
@@ -60,9 +46,9 @@ def check_output_folder(folder: Path, option: str = "--out") -> None:
     while not existing.exists() and existing != existing.parent:
         existing = existing.parent
     if not existing.is_dir():
-        raise UsageError(f"{named}: {existing} is a file, not a folder")
+        raise ConfigError(f"{named}: {existing} is a file, not a folder")
     try:
         os.rmdir(tempfile.mkdtemp(prefix=".hyperrl-probe-", dir=existing))
     except OSError as err:
         verb = "written to" if existing == folder else "created"
-        raise UsageError(f"{named} cannot be {verb}: {os_error(err)}") from None
+        raise ConfigError(f"{named} cannot be {verb}: {os_error(err)}") from None

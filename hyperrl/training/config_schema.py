@@ -1,7 +1,7 @@
 """Hydra structured-config schemas of ``conf/``: the contract that the yaml files fill with readable defaults.
 
 The schemas are built from the library's own dataclasses and signatures, so that they follow them:
-:class:`~hyperrl.agents.AgentConfig` (plus the agent's ``name``), :class:`~hyperrl.protocol.Protocol`, one
+:class:`~hyperrl.agents.AgentConfig` (plus the agent's ``name``), :class:`~hyperrl.training.protocol.Protocol`, one
 per env system of :data:`~hyperrl.envs.SYSTEMS` (the constructor's keyword arguments, minus the ones the
 trainer sets), and the logger (:class:`LoggerConfig`). Importing this module registers them in Hydra's
 ``ConfigStore``: whatever composes ``conf/config.yaml`` imports it first (``train.py``, ``tests/smoke_config.py``,
@@ -11,9 +11,9 @@ first in its defaults list and every ``conf/env/*.yaml`` names its system's sche
 
 Example:
     >>> from hydra import compose, initialize_config_dir
-    >>> from hyperrl.config_schema import one_line
+    >>> from hyperrl.training.config_schema import one_line
     >>> from pathlib import Path
-    >>> conf = str(Path(__file__).resolve().parents[1] / "conf")
+    >>> conf = str(Path(__file__).resolve().parents[2] / "conf")
     >>> with initialize_config_dir(config_dir=conf, version_base="1.3"):
     ...     try:
     ...         compose("config", overrides=["agent.actor_lr=abc"])
@@ -42,7 +42,8 @@ from omegaconf.errors import ConfigKeyError, OmegaConfBaseException, ValidationE
 
 from hyperrl.agents import AgentConfig
 from hyperrl.envs import SYSTEMS
-from hyperrl.protocol import Protocol
+from hyperrl.envs.factory import TRAINER_SET_ENV_ARGS
+from hyperrl.training.protocol import Protocol
 
 __all__ = [
     "TRAIN_SCHEMA",
@@ -62,7 +63,6 @@ log = logging.getLogger(__name__)
 
 TRAIN_SCHEMA = "train_schema"
 # Constructor arguments of an env that the trainer sets itself (make_env): not configuration keys.
-TRAINER_SET_ENV_ARGS = frozenset({"batch_size", "device", "seed"})
 _PRIMITIVES = (int, float, bool, str)
 
 
@@ -220,7 +220,7 @@ ENV_SCHEMAS: dict[str, type] = {system: env_schema(system, cls) for system, cls 
 
 @dataclass
 class WandbConfig:
-    """Weights & Biases through TorchRL's ``WandbLogger`` (:class:`hyperrl.loggers.WandbRun`)."""
+    """Weights & Biases through TorchRL's ``WandbLogger`` (:class:`hyperrl.training.loggers.WandbRun`)."""
 
     mode: str = "offline"  # offline | online | disabled
     project: str = "hyperrl"
@@ -236,7 +236,7 @@ class LoggerConfig:
 
 @dataclass
 class CollectorConfig:
-    """How the training ``Collector`` runs (:func:`hyperrl.collection.make_collector`)."""
+    """How the training ``Collector`` runs (:func:`hyperrl.training.collection.make_collector`)."""
 
     # The default is what runs made before the option did; conf/config.yaml sets false (benchmarks/collect.py).
     reset_at_each_iter: bool = True
@@ -257,7 +257,7 @@ class TrainSchema:
     # (hyperrl.estimation; checked by the trainer). true leaves the run exactly as before the option.
     params_source: str = "true"
     resume: Any = "auto"  # true | false | auto (checked by the trainer: OmegaConf has no bool-or-str type)
-    overwrite: bool = False  # true: remove the run folder's old run first (hyperrl.trainer.decide_resume)
+    overwrite: bool = False  # true: remove the run folder's old run first (hyperrl.training.train.decide_resume)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     collector: CollectorConfig = field(default_factory=CollectorConfig)
 

@@ -20,7 +20,7 @@ from torchrl.envs import Transform, TransformedEnv
 
 from hyperrl.dynamics import KSSolver, ftle_field
 from hyperrl.envs import make_env
-from hyperrl.evaluation import rollout_from
+from hyperrl.envs.rollouts import rollout_from
 
 __all__ = [
     "PAPER_KS_NUS",

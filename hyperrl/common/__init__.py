@@ -1,0 +1,1 @@
+"""What every layer shares: the one error of bad input, safe files, argument checks, the machine and run folders."""
