@@ -117,10 +117,10 @@ LAYERS = {
                    ("common", "dynamics", "envs", "nets", "agents")),
     "evaluation": ("evaluating policies: training-time evaluations, maps over mu, figures",
                    ("common", "dynamics", "envs", "nets", "agents", "estimation")),
-    "training": ("training runs: checks, resume, the replay and physics loops, checkpoints, Hydra",
-                 ("common", "dynamics", "envs", "nets", "agents", "estimation", "evaluation")),
-    "control": ("optimal control through the systems' transitions: open loop, MPC, the gap to it",
-                ("common", "dynamics", "envs", "nets", "agents", "estimation", "evaluation")),
+    "control": ("optimal control through the systems' transitions: open loop, MPC, the gap of policies to it",
+                ("common", "dynamics", "envs", "nets", "agents")),
+    "training": ("training runs: checks, resume, the replay, physics and imitation loops, checkpoints, Hydra",
+                 ("common", "dynamics", "envs", "nets", "agents", "estimation", "evaluation", "control")),
     "report": ("tables and figures from run folders (it reads files, nothing else of the package)", ("common",)),
 }  # fmt: skip
 ENTRY_POINTS = {"hyperrl", "hyperrl.train", "hyperrl.evaluate"}
