@@ -1,6 +1,6 @@
 # python train.py [env=...] [agent=...] [protocol=...] [seed=...] [device=...]
 defaults:
-  - train_schema      # the typed contract (hyperrl/config_schema.py): Hydra rejects wrong types and unknown keys
+  - train_schema      # the typed contract (hyperrl/training/config_schema.py): Hydra rejects wrong types and unknown keys
   - env: gyre_param
   - agent: hyperl
   - protocol: quick

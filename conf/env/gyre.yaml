@@ -1,6 +1,6 @@
 # Double gyre with fixed A = 0.1, omega = 2 pi / 10; start and target drawn per episode.
 defaults:
-  - schema_gyre   # the gyre system's typed keys (hyperrl/config_schema.py)
+  - schema_gyre   # the gyre system's typed keys (hyperrl/training/config_schema.py)
   - _self_
 name: gyre
 system: gyre

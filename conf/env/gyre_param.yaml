@@ -1,6 +1,6 @@
 # Double gyre with A ~ U(0.1, 0.4) and omega ~ U(2 pi / 10, 2 pi / 2).
 defaults:
-  - schema_gyre   # the gyre system's typed keys (hyperrl/config_schema.py)
+  - schema_gyre   # the gyre system's typed keys (hyperrl/training/config_schema.py)
   - _self_
 name: gyre_param
 system: gyre

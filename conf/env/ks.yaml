@@ -1,6 +1,6 @@
 # Kuramoto–Sivashinsky, fixed nu = 0; the reference y_ref is drawn per episode.
 defaults:
-  - schema_ks   # the ks system's typed keys (hyperrl/config_schema.py)
+  - schema_ks   # the ks system's typed keys (hyperrl/training/config_schema.py)
   - _self_
 name: ks
 system: ks

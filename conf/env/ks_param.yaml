@@ -1,6 +1,6 @@
 # Kuramoto–Sivashinsky, nu ~ U(-0.25, 0.25); the reference y_ref is drawn per episode.
 defaults:
-  - schema_ks   # the ks system's typed keys (hyperrl/config_schema.py)
+  - schema_ks   # the ks system's typed keys (hyperrl/training/config_schema.py)
   - _self_
 name: ks_param
 system: ks

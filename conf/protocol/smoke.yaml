@@ -14,3 +14,6 @@ protocol:
   max_steps: 12
 agent:
   embedding: [16, 16, 16]
+  # SHAC's rows (read by shac agents only): 2 episodes at a time, as n_envs, so that the 6 episodes take 3
+  # windows (3 actor steps) instead of ending together in the first window of 64 rows.
+  rollout_envs: 2

@@ -111,6 +111,9 @@ class ReactionDiffusionEnv(ParametricEnv):
     # The default generalization map: wider than the training ranges, to see extrapolation.
     map_axes = (("lam", 0.0, 0.8), ("c", -0.5, 1.5))
     map_episodes_per_cell = 16
+    # SHAC's window: the gradient grows faster than h^2 from 32 steps on (the unstable modes compound; see
+    # docs/results/cpu-quick/shac/gradient-health/).
+    shac_window = 16
 
     def __init__(
         self,

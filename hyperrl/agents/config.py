@@ -1,8 +1,8 @@
 """What distinguishes one agent from another: :class:`AgentConfig` and the registry :data:`AGENTS` of named agents.
 
-Three families share the config: TD3 (:mod:`hyperrl.agents.td3`), SAC (:mod:`hyperrl.agents.sac`) and SHAC
-(:mod:`hyperrl.agents.shac`), picked by ``algorithm``. A new agent is an entry of :data:`AGENTS` (and, for Hydra,
-a yaml file in ``conf/agent/``).
+Four families share the config: TD3 (:mod:`hyperrl.agents.td3`), SAC (:mod:`hyperrl.agents.sac`), SHAC
+(:mod:`hyperrl.agents.shac`) and DAgger (:mod:`hyperrl.agents.dagger`), picked by ``algorithm``. A new agent is an
+entry of :data:`AGENTS` (and, for Hydra, a yaml file in ``conf/agent/``).
 """
 
 from __future__ import annotations
@@ -14,7 +14,8 @@ from typing import Any
 
 __all__ = ["ALGORITHMS", "AGENTS", "AgentConfig", "agent_config"]
 
-ALGORITHMS = ("td3", "sac", "shac")
+ALGORITHMS = ("td3", "sac", "shac", "dagger")
+TD3_SAC_TAU = 0.005  # AgentConfig.tau's default; a shac agent (target_keep instead) leaves it there
 
 
 @dataclass(frozen=True)
@@ -30,7 +31,7 @@ class AgentConfig:
     actor_lr: float = 3e-4
     critic_lr: float = 3e-4
     gamma: float = 0.99
-    tau: float = 0.005
+    tau: float = TD3_SAC_TAU  # TD3, SAC: target <- (1 - tau) * target + tau * online (TorchRL's SoftUpdate)
     policy_delay: int = 2
     exploration_sigma: float = 0.1
     policy_noise: float = 0.2  # target policy smoothing, absolute action units
@@ -41,14 +42,24 @@ class AgentConfig:
     algorithm: str = "td3"
     alpha_init: float = 1.0  # SAC: initial entropy coefficient (TorchRL's and Haarnoja et al.'s)
     alpha_lr: float = 3e-4  # SAC: Adam learning rate of log(alpha); the target entropy is -dim(action)
-    # SHAC ("shac", hyperrl.shac): the actor learns through the system's differentiable transition.
-    window: int = 16  # h: steps differentiated through per actor step (docs/results/cpu-quick/shac/gradient-health)
+    # SHAC ("shac", hyperrl.agents.shac): the actor learns through the system's differentiable transition.
+    # h: steps differentiated through per actor step; None: the system's own, ParametricEnv.shac_window (KS 128,
+    # the gyre 16), which the SHAC agents take. The trainer records the number it resolves to. Other families
+    # ignore the key; its 16 is what their runs have always recorded, so that they stay the same runs.
+    window: int | None = 16
     rollout_envs: int = 64  # N: episodes rolled through the transition together
     lmbda: float = 0.95  # TD(lambda) of the value critic's targets
     value_arch: str = "mlp"  # the state-value critic: "mlp" or "hyper"
     critic_iterations: int = 16  # passes over a window's transitions per critic fit
     critic_minibatches: int = 4  # minibatches per pass
     grad_clip: float = 1.0  # the actor gradient's largest L2 norm
+    # The share of the old target value net kept at each update, SHAC's target_critic_alpha:
+    # target <- target_keep * target + (1 - target_keep) * critic. TD3 and SAC follow `tau` instead.
+    target_keep: float = 0.2
+    # DAgger ("dagger", hyperrl.agents.dagger): the actor regressed on the MPC's actions at the states it visits.
+    beta_decay: float = 0.5  # iteration i acts with the teacher at rate beta_decay^(i-1): the first is all teacher
+    teacher_horizon: int | None = None  # None: the system's MPC horizon (hyperrl.control.default_mpc)
+    teacher_iterations: int | None = None  # None: the system's MPC iterations
 
     @classmethod
     def from_mapping(cls, base: AgentConfig, overrides: Mapping[str, Any] | None) -> AgentConfig:
@@ -76,11 +87,25 @@ class AgentConfig:
         """
         if self.algorithm not in ALGORITHMS:
             raise ValueError(f"agent.algorithm must be one of {list(ALGORITHMS)}, got {self.algorithm!r}")
+        if not 0 <= self.beta_decay <= 1:
+            raise ValueError(f"agent.beta_decay must be in [0, 1], got {self.beta_decay}")
+        for name in ("teacher_horizon", "teacher_iterations"):
+            if getattr(self, name) is not None and int(getattr(self, name)) < 1:
+                raise ValueError(f"agent.{name} must be an integer >= 1 or null, got {getattr(self, name)}")
         if self.value_arch not in ("mlp", "hyper"):
             raise ValueError(f"agent.value_arch must be 'mlp' or 'hyper', got {self.value_arch!r}")
         for name in ("window", "rollout_envs", "critic_iterations", "critic_minibatches"):
+            if name == "window" and self.window is None:
+                continue  # the system's window, resolved where the agent meets its env
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"agent.{name} must be an integer >= 1, got {getattr(self, name)}")
+        if not 0 <= (keep := self.target_keep) < 1:
+            raise ValueError(f"agent.target_keep must be in [0, 1) (the share of the old target kept), got {keep}")
+        if self.algorithm == "shac" and self.tau != TD3_SAC_TAU:
+            raise ValueError(
+                "agent.tau is the TD3 and SAC target rate; a shac agent's target net keeps agent.target_keep of "
+                f"itself at each update (SHAC's target_critic_alpha): set that instead, got agent.tau={self.tau}"
+            )
         if not 0 <= self.lmbda <= 1:
             raise ValueError(f"agent.lmbda must be in [0, 1], got {self.lmbda}")
         if not (self.grad_clip > 0 and math.isfinite(self.grad_clip)):
@@ -129,10 +154,15 @@ AGENTS: dict[str, AgentConfig] = {
     "sac": AgentConfig(algorithm="sac", policy_delay=1),
     # SHAC (Xu et al. 2022) through the differentiable transition: a deterministic tanh actor (td3's MLP, or
     # hyperl's hypernetwork actor of z = [observation, params]), a state-value critic fit to TD(lambda) targets.
-    "shac": AgentConfig(algorithm="shac", actor_lr=1e-3, critic_lr=1e-3, tau=0.2, policy_delay=1),
+    # window=None: each system's own (ParametricEnv.shac_window); target_keep: SHAC's 0.2 (the default).
+    "shac": AgentConfig(algorithm="shac", actor_lr=1e-3, critic_lr=1e-3, policy_delay=1, window=None),
     "hyperl_shac": AgentConfig(
-        algorithm="shac", arch="hyper", hidden=(256,), actor_lr=1e-3, critic_lr=1e-3, tau=0.2, policy_delay=1
+        algorithm="shac", arch="hyper", hidden=(256,), actor_lr=1e-3, critic_lr=1e-3, policy_delay=1, window=None
     ),
+    # DAgger (Ross et al. 2011) of the system's MPC: td3's tanh MLP actor, or hyperl's hypernetwork actor of z,
+    # regressed (MSE in action space, Adam) on the teacher's actions at the states the mixture policy visits.
+    "dagger": AgentConfig(algorithm="dagger", actor_lr=1e-3),
+    "hyperl_dagger": AgentConfig(algorithm="dagger", arch="hyper", hidden=(256,), actor_lr=1e-3),
 }
 
 

@@ -9,7 +9,9 @@ where ``T_i`` is the step at which row ``i``'s episode ends inside the window (`
 bootstrap ``V'`` (the target value net) is cut where the episode terminates, and the gradient reaches the
 actor's parameters through every action, state and reward of the window. A state-value critic ``V`` is then
 fit to the TD(lambda) targets of the detached window (TorchRL's :class:`~torchrl.objectives.value.TDLambdaEstimator`
-with the target net), and the target net follows it by :class:`~torchrl.objectives.SoftUpdate`.
+with the target net), and the target net follows it by :class:`~torchrl.objectives.SoftUpdate`, keeping
+``target_keep`` of itself at each update (SHAC's ``target_critic_alpha``, 0.2: a fast target).
+The window ``h`` is the system's own (:attr:`~hyperrl.envs.ParametricEnv.shac_window`) unless ``window`` says.
 
 Two choices of our own (``docs/physics.md`` says why):
 
@@ -40,8 +42,9 @@ Example:
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, NamedTuple
 
 import torch
@@ -56,13 +59,45 @@ from hyperrl.envs import ParametricEnv
 from hyperrl.nets import hyper_value, mlp_value
 from hyperrl.nets.precision import set_precision
 
-__all__ = ["SHACLoss", "ShacAgent", "WindowStart", "build_shac_agent", "check_differentiable", "rollout_window"]
+__all__ = [
+    "SHACLoss",
+    "ShacAgent",
+    "WindowStart",
+    "build_shac_agent",
+    "check_differentiable",
+    "rollout_window",
+    "target_updater",
+    "with_system_window",
+]
 
 
 def check_differentiable(env: ParametricEnv, system: str) -> None:
     """Raise ``ValueError`` (one line) unless ``env`` has the pure transition and observation SHAC steps through."""
     if not (type(env).has_transition() and type(env).has_observe()):
         raise ValueError(f"{system} has no differentiable transition; shac needs one")
+
+
+def with_system_window(config: AgentConfig, system: type[ParametricEnv]) -> AgentConfig:
+    """``config`` with ``window=None`` replaced by the system's own window, ``system.shac_window``.
+
+    Example:
+        >>> from hyperrl.agents import AGENTS
+        >>> from hyperrl.envs import GyreEnv, KSEnv
+        >>> with_system_window(AGENTS["shac"], KSEnv).window, with_system_window(AGENTS["shac"], GyreEnv).window
+        (128, 16)
+    """
+    return config if config.window is not None else replace(config, window=int(system.shac_window))
+
+
+def target_updater(loss: SHACLoss, target_keep: float) -> SoftUpdate:
+    """TorchRL's :class:`~torchrl.objectives.SoftUpdate` that keeps ``target_keep`` of the target at each step.
+
+    ``target <- target_keep * target + (1 - target_keep) * value``: SHAC's ``target_critic_alpha``, which is
+    TorchRL's ``eps`` (``tau = 1 - eps``).
+    """
+    with warnings.catch_warnings():  # TorchRL warns below eps 0.5, a rate unusual for DQN-style targets: SHAC's is 0.2
+        warnings.filterwarnings("ignore", message="Found an eps value < 0.5", category=UserWarning)
+        return SoftUpdate(loss, eps=float(target_keep))
 
 
 class WindowStart(NamedTuple):
@@ -232,9 +267,10 @@ def build_shac_agent(
     ``algorithm="shac"``) for ``env``, with ``cfg`` overriding its defaults.
 
     ``value_arch`` chooses the critic: ``"mlp"`` (``hidden`` widths over ``[observation, params]``) or
-    ``"hyper"`` (hyperl's hypernetwork of ``z`` generating a two-layer main net of ``z``).
+    ``"hyper"`` (hyperl's hypernetwork of ``z`` generating a two-layer main net of ``z``). ``window=None`` (the
+    SHAC agents' default) is the env's own, :attr:`~hyperrl.envs.ParametricEnv.shac_window`.
     """
-    config = agent_config(name, cfg)
+    config = with_system_window(agent_config(name, cfg), type(env))
     if config.algorithm != "shac":
         raise ValueError(f"agent {name!r} is a {config.algorithm} agent: build it with hyperrl.agents.build_agent")
     device = torch.device(device) if device is not None else env.device
@@ -253,4 +289,4 @@ def build_shac_agent(
     loss = SHACLoss(actor, value, gamma=config.gamma, lmbda=config.lmbda)
     # The loss holds the value net's parameters; point the module at them so that `agent.value` is the trained one.
     loss.value_network_params.detach().to_module(value)
-    return ShacAgent(name, config, actor, value, loss, SoftUpdate(loss, tau=float(config.tau)))
+    return ShacAgent(name, config, actor, value, loss, target_updater(loss, config.target_keep))

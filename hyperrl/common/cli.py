@@ -1,4 +1,4 @@
-"""What every command line shares: an argument parser whose errors are one line, and a probe of ``--out``."""
+"""What every command line shares: an argument parser whose errors are one line, a probe of ``--out``, ``--overwrite``."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from typing import NoReturn
 
 from hyperrl.common.errors import ConfigError, fail, os_error
 
-__all__ = ["OneLineArgumentParser", "check_output_folder"]
+__all__ = ["OneLineArgumentParser", "add_overwrite_option", "check_output_folder"]
 
 
 class OneLineArgumentParser(argparse.ArgumentParser):
@@ -52,3 +52,20 @@ def check_output_folder(folder: Path, option: str = "--out") -> None:
     except OSError as err:
         verb = "written to" if existing == folder else "created"
         raise ConfigError(f"{named} cannot be {verb}: {os_error(err)}") from None
+
+
+def add_overwrite_option(parser: argparse.ArgumentParser) -> None:
+    """``--overwrite``: the one option that lets a command replace what ``--out`` holds of another command or of
+    other inputs (:func:`hyperrl.common.outputs.check_outputs`).
+
+    Example:
+        >>> parser = OneLineArgumentParser(prog="demo")
+        >>> add_overwrite_option(parser)
+        >>> parser.parse_args([]).overwrite, parser.parse_args(["--overwrite"]).overwrite
+        (False, True)
+    """
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the outputs in --out of another command or of other inputs (only the files they list)",
+    )

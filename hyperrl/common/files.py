@@ -17,9 +17,12 @@ import tempfile
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
+
+if TYPE_CHECKING:
+    from hyperrl.common.outputs import OutputClaim
 
 __all__ = [
     "replacing",
@@ -176,11 +179,14 @@ def save_atomically(obj: Any, path: Path) -> None:
 
 
 @contextmanager
-def staged_outputs(out: Path) -> Iterator[Path]:
+def staged_outputs(out: Path, claim: OutputClaim | None = None) -> Iterator[Path]:
     """A scratch folder beside ``out`` to write a command's outputs into; they move into ``out`` when the block ends.
 
     All or nothing: if the block fails, ``out`` is left as it was and the scratch folder is removed. Every command
-    line that writes a folder of outputs (``--out``) writes through it.
+    line that writes a folder of outputs (``--out``) writes through it. Once the files are in, the folder's
+    manifest records them under ``claim``, by default the folder's last
+    :func:`~hyperrl.common.outputs.check_outputs` (and the earlier outputs it replaces go); without either,
+    no manifest is written.
 
     Example:
         >>> import tempfile
@@ -195,18 +201,25 @@ def staged_outputs(out: Path) -> Iterator[Path]:
     scratch = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
     try:
         yield scratch
-        _move_into(scratch, out)
+        written = _move_into(scratch, out)
+        from hyperrl.common.outputs import record_outputs  # lazy: the manifest's module writes through this one
+
+        record_outputs(out, written, claim)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
 
 
-def _move_into(source: Path, target: Path) -> None:
+def _move_into(source: Path, target: Path, prefix: str = "") -> list[str]:
+    """Move the files of ``source`` into ``target``; their paths relative to ``target``."""
     target.mkdir(parents=True, exist_ok=True)
+    moved = []
     for item in sorted(source.iterdir()):
         if item.is_dir():
-            _move_into(item, target / item.name)
+            moved += _move_into(item, target / item.name, f"{prefix}{item.name}/")
         else:
             os.replace(item, target / item.name)
+            moved.append(prefix + item.name)
+    return moved
 
 
 def load_plain(path: Path, what: str, map_location: torch.device | str = "cpu") -> Any:

@@ -112,6 +112,13 @@ class ParametricEnv(EnvBase):
     #: Import path of a function ``(env_cfg, policies, max_steps) -> {name: Figure}`` drawing example rollouts
     #: (``python -m hyperrl.evaluate``); ``None``: no rollout figures.
     rollout_figures: ClassVar[str | None] = None
+    #: SHAC's default window (``agent.window: null``): the steps an actor step differentiates through, chosen from
+    #: the gradient's health at initialisation (``docs/results/cpu-quick/shac/gradient-health/``): the longest
+    #: window whose gradient norm still grows no faster than about ``h^2``.
+    shac_window: ClassVar[int] = 16
+    #: Whether an episode can end before ``max_steps`` (``terminated``, e.g. the gyre's particle reaching its goal):
+    #: the optimality gap's tables then report each controller's reach rate (``python -m hyperrl.control``).
+    terminates: ClassVar[bool] = False
 
     def __init__(
         self,

@@ -46,7 +46,7 @@ log = logging.getLogger(__name__)
 PROBE_STEPS = 250
 #: The seed of the probe's actions and of its first reset: the check is the same at every construction.
 PROBE_SEED = 0
-#: The largest |observation| or |reward| a probe run may reach: far beyond the units of the systems one trains
+#: The largest absolute observation or reward a probe run may reach: far beyond the units of the systems one trains
 #: on (a HalfCheetah velocity is ~10), and reached at once by a diverging MuJoCo simulation.
 VALUE_BOUND = 1e6
 #: The relative (and absolute) difference below which the trajectories at a parameter's two ends are the same.

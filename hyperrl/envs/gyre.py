@@ -48,6 +48,9 @@ class GyreEnv(ParametricEnv):
     planning_model = "hyperrl.control.models.GyreModel"
     identification_problem = "hyperrl.estimation.sysid.GyrePathFit"
     rollout_figures = "hyperrl.evaluation.plots.gyre_rollout_figures"
+    # SHAC's window: the gradient's tail blows up from 32 steps on (walls, goal terminations; gradient-health/).
+    shac_window = 16
+    terminates = True  # an episode ends when the particle reaches its target
 
     def __init__(
         self,

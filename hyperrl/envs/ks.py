@@ -49,6 +49,8 @@ class KSEnv(ParametricEnv):
     planning_model = "hyperrl.control.models.KSModel"
     identification_problem = "hyperrl.estimation.sysid.KSStateFit"
     rollout_figures = "hyperrl.evaluation.plots.ks_rollout_figures"
+    # SHAC's window: no gradient growth beyond h^2 up to the 128 steps measured (gradient-health/), despite the chaos.
+    shac_window = 128
     # ``frame_skip`` is implemented in :meth:`_step` (``solver.advance(..., frame_skip)``). Without this
     # flag torchrl >= 0.15 sees ``self.frame_skip > 1`` and wraps the env in a FrameSkipTransform,
     # which would repeat every action twice more (4 solver steps per control step, 500-step episodes).

@@ -215,9 +215,12 @@ def write_config(run_dir: Path, config: dict[str, Any]) -> None:
 
 
 def write_summary(
-    run_dir: Path, *, env: str | None, agent: str, seed: int, progress: Progress, protocol: Protocol
+    run_dir: Path, *, env: str | None, agent: str, seed: int, progress: Progress, protocol: Protocol, **extra: Any
 ) -> dict[str, Any]:
-    """Write ``summary.json`` atomically (its existence marks the run finished) and return it."""
+    """Write ``summary.json`` atomically (its existence marks the run finished) and return it.
+
+    ``extra`` are a loop's own entries (DAgger's teacher cost), written after the evaluations.
+    """
     evaluations = progress.evaluations
     summary = {
         "env": env,
@@ -231,6 +234,7 @@ def write_summary(
         "first_eval_return": evaluations[0]["eval_return_mean"] if evaluations else None,
         "final_eval_return": evaluations[-1]["eval_return_mean"] if evaluations else None,
         "evaluations": evaluations,
+        **extra,
         "protocol": asdict(protocol),
         "code": _code_version(),
         "machine": machine_record(),  # whether another machine's rerun owes bit-for-bit equality

@@ -22,13 +22,15 @@ from torchrl.envs import TransformedEnv
 
 from hyperrl.agents.base import Agent, build_agent
 from hyperrl.agents.config import AGENTS, AgentConfig
-from hyperrl.agents.shac import ShacAgent, build_shac_agent, check_differentiable
+from hyperrl.agents.dagger import DaggerAgent, build_dagger_agent, check_plannable
+from hyperrl.agents.shac import ShacAgent, build_shac_agent, check_differentiable, with_system_window
 from hyperrl.common.checks import check_seed, resolve_device
 from hyperrl.common.errors import ConfigError
 from hyperrl.common.run_folder import CHECKPOINT_FILE, SUMMARY_FILE
-from hyperrl.envs import ParametricEnv, make_env
+from hyperrl.envs import ParametricEnv, make_env, resolve_system
 from hyperrl.estimation import make_params_transform, parse_params_source
 from hyperrl.nets.precision import check_precision
+from hyperrl.training.imitation_loop import train_by_imitation
 from hyperrl.training.lock import FolderInUse, RunFolderLock, check_unlocked
 from hyperrl.training.loggers import check_wandb_mode
 from hyperrl.training.persistence import (
@@ -44,7 +46,7 @@ from hyperrl.training.protocol import Protocol
 from hyperrl.training.replay_loop import train_from_replay
 from hyperrl.training.run import TrainingRun
 
-__all__ = ["train", "prepare_run", "decide_resume", "build_envs_and_agent", "open_checkpoint"]
+__all__ = ["train", "prepare_run", "system_window", "decide_resume", "build_envs_and_agent", "open_checkpoint"]
 
 
 def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path, check_only: bool = False) -> dict[str, Any]:
@@ -68,6 +70,8 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path, check_only: 
     with hold_run_folder(run.run_dir):
         if run.overwrite:
             remove_run(run.run_dir)
+        if isinstance(agent, DaggerAgent):  # imitation of the system's MPC: labelled episodes, a regression
+            return train_by_imitation(run, env, eval_env, agent, checkpoint)
         if isinstance(agent, ShacAgent):  # learning through the physics: windows instead of a replay buffer
             return train_through_physics(run, env, eval_env, agent, checkpoint)
         return train_from_replay(run, env, eval_env, agent, checkpoint)
@@ -85,6 +89,8 @@ def prepare_run(cfg: DictConfig | Mapping[str, Any], run_dir: Path) -> TrainingR
     agent_name = agent_cfg.pop("name", None)
     if agent_name not in AGENTS:
         raise ConfigError(f"unknown agent {agent_name!r}; choose one of {sorted(AGENTS)}")
+    if (window := system_window(config, agent_name, agent_cfg)) is not None:
+        config["agent"]["window"] = agent_cfg["window"] = window  # recorded as the number the run uses
     try:
         protocol = Protocol(**dict(config.get("protocol") or {}))
     except TypeError as err:
@@ -110,6 +116,22 @@ def prepare_run(cfg: DictConfig | Mapping[str, Any], run_dir: Path) -> TrainingR
         raise ConfigError(str(err)) from None
     run.resume, run.finished = decide_resume(run, config)
     return run
+
+
+def system_window(config: Mapping[str, Any], agent_name: str, agent_cfg: Mapping[str, Any]) -> int | None:
+    """The window a SHAC agent's ``window: null`` stands for: its system's ``shac_window``; ``None`` otherwise.
+
+    Resolved here, before the config is compared with a folder's run (:func:`decide_resume`) and recorded
+    (``config.yaml``, the checkpoint, ``actor.pt``): a run's files say which window it used, a run recorded with
+    the number (the SHAC study's) is the run that ``window: null`` now describes, and a run keeps its window if
+    its system's default changes. Input this cannot read is left to :func:`build_envs_and_agent` to report.
+    """
+    try:
+        agent = AgentConfig.from_mapping(AGENTS[agent_name], agent_cfg)
+        system = resolve_system((config.get("env") or {}).get("system"))
+    except ValueError:
+        return None
+    return with_system_window(agent, system).window if agent.algorithm == "shac" and agent.window is None else None
 
 
 RESUME_VALUES = (True, False, "auto")
@@ -193,7 +215,7 @@ def make_checked_env(
         raise ConfigError(str(err)) from None
 
 
-def build_envs_and_agent(run: TrainingRun) -> tuple[ParametricEnv, ParametricEnv, Agent | ShacAgent]:
+def build_envs_and_agent(run: TrainingRun) -> tuple[ParametricEnv, ParametricEnv, Agent | ShacAgent | DaggerAgent]:
     """The seeded training env (``n_envs`` episodes at a time), the evaluation env and the agent, checked together.
 
     Seeds torch first: the agent's initial weights follow from the run's seed. A SHAC agent rolls its own
@@ -219,6 +241,11 @@ def build_envs_and_agent(run: TrainingRun) -> tuple[ParametricEnv, ParametricEnv
         if shac:
             check_differentiable(env, run.config["env"].get("name") or run.config["env"].get("system"))
             agent = build_shac_agent(run.agent_name, env, agent_config, device=run.device, precision=run.precision)
+        elif agent_config.algorithm == "dagger":  # its MPC teacher plans through the transition, on the true mu
+            if run.two_stage:
+                raise ValueError(f"params_source={run.config['params_source']}: dagger trains on the true mu")
+            check_plannable(env, run.config["env"].get("name") or run.config["env"].get("system"))
+            agent = build_dagger_agent(run.agent_name, env, agent_config, device=run.device, precision=run.precision)
         else:
             agent = build_agent(run.agent_name, env, agent_config, device=run.device, precision=run.precision)
             env, eval_env = with_params_source(run, env, eval_env)
