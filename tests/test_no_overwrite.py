@@ -7,12 +7,11 @@ finished smoke run and one interrupted one.
 
 from __future__ import annotations
 
-import importlib.util
 import shutil
 from pathlib import Path
 
 import pytest
-from smoke_config import ROOT, make_cfg
+from smoke_config import make_cfg
 from test_bad_input import one_error_line, run_train, snapshot
 
 from hyperrl.common.errors import ConfigError
@@ -61,10 +60,9 @@ def test_a_sweep_whose_jobs_share_a_folder_is_refused_before_any_job(tmp_path):
 
 def test_the_default_sweep_folders_keep_swept_keys_apart(tmp_path):
     """A sweep over a key the folder names do not show (a learning rate) still gives each job its own folder."""
-    spec = importlib.util.spec_from_file_location("train_entry", ROOT / "train.py")
-    entry = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(entry)
-    runs = entry._compose_runs(["agent=td3", "agent.actor_lr=1e-4,3e-4", f"hydra.sweep.dir={tmp_path}", "-m"])
+    from hyperrl.training.preflight import compose_runs
+
+    runs = compose_runs(["agent=td3", "agent.actor_lr=1e-4,3e-4", f"hydra.sweep.dir={tmp_path}", "-m"])
     folders = [run_dir for _, run_dir in runs]
     assert len(set(folders)) == len(folders) == 2
     assert all("agent.actor_lr=" in str(folder) for folder in folders)
