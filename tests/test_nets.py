@@ -127,7 +127,8 @@ def test_actor_loss_matches_torchrl_q1(gyre):
     torch.testing.assert_close(ours, theirs)
 
 
-@pytest.mark.parametrize("name", sorted(n for n, c in AGENTS.items() if c.algorithm != "shac"))  # SHAC: test_shac.py
+# The replay-buffer families; SHAC and DAgger: tests/test_shac.py, tests/test_dagger.py.
+@pytest.mark.parametrize("name", sorted(n for n, c in AGENTS.items() if c.algorithm in ("td3", "sac")))
 @pytest.mark.parametrize("env_cls", [GyreEnv, KSEnv])
 def test_every_agent_builds_acts_and_learns_one_step(name, env_cls):
     env = env_cls(batch_size=[4], seed=0, **({"burn_in": 1.0} if env_cls is KSEnv else {}))
@@ -164,3 +165,16 @@ def test_unknown_agent_and_bad_config():
         build_agent("td3", env, {"hiden": [3]})
     with pytest.raises(ValueError, match="loss_function"):
         build_agent("td3", env, {"loss_function": "l3"})
+
+
+def test_a_hypernetwork_agent_without_mu_reads_the_observation_alone():
+    from hyperrl.agents import build_agent
+    from hyperrl.envs import GyreEnv
+
+    env = GyreEnv(batch_size=[4], seed=0)
+    agent = build_agent("hyperl_nomu", env, {"hidden": [16], "embedding": [16, 16, 16]})
+    assert agent.actor.in_keys == ["observation"]
+    assert all(critic.in_keys == ["observation", "action"] for critic in agent.critics)
+    td = env.reset()
+    moved = td.clone().set("params", td["params"] + 1.0)
+    assert torch.equal(agent.actor(td)["action"], agent.actor(moved)["action"])  # mu never reaches it

@@ -159,9 +159,8 @@ def build_actor(cfg: AgentConfig, obs_dim: int, params_dim: int, action_dim: int
         >>> type(build_actor(AGENTS["sac"], 3, 4, 2)).__name__, build_actor(AGENTS["sac"], 3, 4, 2).in_keys
         ('DeterministicPolicy', ['observation', 'params'])
     """
-    if cfg.arch == "hyper" and not cfg.use_params:
-        raise ValueError("agent config: a hypernetwork agent needs params (use_params=true)")
     keys, in_dim = _context(cfg, obs_dim, params_dim)
+    params_dim = params_dim if cfg.use_params else 0  # a hypernetwork of the observation alone
     if cfg.algorithm == "sac":
         if cfg.arch == "hyper":
             gaussian = hyper_gaussian_actor(obs_dim, params_dim, action_dim, **_net_kwargs(cfg))
@@ -175,6 +174,7 @@ def build_actor(cfg: AgentConfig, obs_dim: int, params_dim: int, action_dim: int
 
 def make_critics(cfg: AgentConfig, obs_dim: int, params_dim: int, action_dim: int) -> list[TensorDictModule]:
     if cfg.arch == "hyper":
+        params_dim = params_dim if cfg.use_params else 0
         return [hyper_critic(obs_dim, params_dim, action_dim, **_net_kwargs(cfg)) for _ in range(2)]
     keys, in_dim = _context(cfg, obs_dim, params_dim)
     return [mlp_critic(keys, in_dim + action_dim, cfg.hidden) for _ in range(2)]

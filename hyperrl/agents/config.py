@@ -143,6 +143,10 @@ AGENTS: dict[str, AgentConfig] = {
     "td3_huber": AgentConfig(loss_function="smooth_l1"),
     "td3_2layers": AgentConfig(hidden=(256,)),
     "td3_nomu": AgentConfig(use_params=False),
+    # hyperl's networks on the observation alone: what the hypernetwork gives without mu (the ablation of td3_nomu).
+    "hyperl_nomu": AgentConfig(
+        arch="hyper", use_params=False, hidden=(256,), loss_function="smooth_l1", actor_lr=1e-4, critic_lr=3e-4
+    ),
     # Learning-rate sensitivity rows of the CPU study: each agent with the other's learning rates.
     "td3_hyperl_lr": AgentConfig(actor_lr=1e-4, critic_lr=3e-4),
     "hyperl_ref_lr": AgentConfig(arch="hyper", hidden=(256,), loss_function="smooth_l1", actor_lr=1e-6, critic_lr=5e-5),

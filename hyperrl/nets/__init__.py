@@ -49,22 +49,27 @@ __all__ = [
 CONTEXT_KEYS = ("observation", "params")
 
 
+def _context_keys(params_dim: int) -> list[str]:
+    # A hypernetwork agent without mu (params_dim 0) reads the observation alone: z is the observation.
+    return list(CONTEXT_KEYS) if params_dim else ["observation"]
+
+
 def hyper_actor(obs_dim: int, params_dim: int, action_dim: int, **kwargs) -> TensorDictModule:
-    """``TensorDictModule(HyperActor)``: ``(observation, params) -> action``."""
+    """``TensorDictModule(HyperActor)``: ``(observation, params) -> action``, ``observation -> action`` without mu."""
     net = HyperActor(obs_dim, params_dim, action_dim, **kwargs)
-    return TensorDictModule(net, in_keys=list(CONTEXT_KEYS), out_keys=["action"])
+    return TensorDictModule(net, in_keys=_context_keys(params_dim), out_keys=["action"])
 
 
 def hyper_gaussian_actor(obs_dim: int, params_dim: int, action_dim: int, **kwargs) -> TensorDictModule:
     """``TensorDictModule(HyperGaussianActor)``: ``(observation, params) -> (loc, scale)``."""
     net = HyperGaussianActor(obs_dim, params_dim, action_dim, **kwargs)
-    return TensorDictModule(net, in_keys=list(CONTEXT_KEYS), out_keys=["loc", "scale"])
+    return TensorDictModule(net, in_keys=_context_keys(params_dim), out_keys=["loc", "scale"])
 
 
 def hyper_critic(obs_dim: int, params_dim: int, action_dim: int, **kwargs) -> TensorDictModule:
     """``TensorDictModule(HyperCritic)``: ``(observation, params, action) -> state_action_value``."""
     net = HyperCritic(obs_dim, params_dim, action_dim, **kwargs)
-    return TensorDictModule(net, in_keys=[*CONTEXT_KEYS, "action"], out_keys=["state_action_value"])
+    return TensorDictModule(net, in_keys=[*_context_keys(params_dim), "action"], out_keys=["state_action_value"])
 
 
 def mlp_actor(in_keys: Sequence[str], in_dim: int, action_dim: int, hidden: Sequence[int]) -> TensorDictModule:

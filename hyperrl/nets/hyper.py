@@ -155,8 +155,8 @@ class HyperActor(HyperMainNet):
         z = obs_dim + params_dim
         super().__init__(z, z, action_dim, output_activation="tanh", **kwargs)
 
-    def forward(self, observation: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
-        z = torch.cat((observation, params), dim=-1)
+    def forward(self, *context: torch.Tensor) -> torch.Tensor:
+        z = torch.cat(context, dim=-1)  # [observation, params], or the observation alone (an agent without mu)
         return super().forward(z, z)
 
 
@@ -181,8 +181,8 @@ class HyperGaussianActor(HyperMainNet):
         super().__init__(z, z, 2 * action_dim, output_activation="linear", **kwargs)
         self.extract_normal = NormalParamExtractor()
 
-    def forward(self, observation: torch.Tensor, params: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        z = torch.cat((observation, params), dim=-1)
+    def forward(self, *context: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        z = torch.cat(context, dim=-1)
         return self.extract_normal(super().forward(z, z))
 
 
@@ -201,8 +201,9 @@ class HyperCritic(HyperMainNet):
         z = obs_dim + params_dim
         super().__init__(z, z + action_dim, 1, output_activation="linear", **kwargs)
 
-    def forward(self, observation: torch.Tensor, params: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        z = torch.cat((observation, params), dim=-1)
+    def forward(self, *context_and_action: torch.Tensor) -> torch.Tensor:
+        *context, action = context_and_action
+        z = torch.cat(context, dim=-1)
         return super().forward(z, torch.cat((z, action), dim=-1))
 
 
