@@ -22,7 +22,9 @@ project's schedule (after the collection whose episodes cross a multiple of ``ev
 the project's evaluation episodes of the seed: ``hyperrl.evaluation.evaluate`` on the evaluation env the trainer
 builds (``eval_episodes`` = 100 episodes of the config's env, seeded ``eval_seed(seed)``), deterministic actions
 from ``model.predict``. Each seed appends one row to ``--out/sb3_peer.csv`` (a seed already there with the same
-env, algorithm, setting and budget is skipped); the end prints the table row of the seeds asked for.
+env, algorithm, setting and budget is skipped); the end prints the table row of the seeds asked for. A folder of
+another command's outputs is refused before any work unless ``--overwrite`` (:mod:`hyperrl.common.outputs`); any
+call of this script may add its rows to the folder of its earlier ones, whose rows it never replaces.
 
     python benchmarks/sb3_peer.py --env gyre_param --algo td3 --setting project --seeds 0 1 2 3 4 --out runs/sb3
     python benchmarks/sb3_peer.py --env ks_param --algo sac --setting sb3 --seeds 0 1 2 3 4 --out runs/sb3
@@ -49,9 +51,11 @@ import torch
 from omegaconf import OmegaConf
 from tensordict.nn import TensorDictModule
 
-from hyperrl.common.cli import OneLineArgumentParser, check_output_folder
+from hyperrl.common.cli import OneLineArgumentParser, add_overwrite_option
 from hyperrl.common.errors import ConfigError, fail
+from hyperrl.common.files import record_outputs
 from hyperrl.common.machine import machine_record
+from hyperrl.common.outputs import Outputs, check_outputs
 from hyperrl.envs import make_env
 from hyperrl.envs.base import ParametricEnv
 from hyperrl.envs.gymnasium_env import GYM_IDS, register_gymnasium_envs
@@ -71,6 +75,9 @@ ENV_IDS = {
 ALGOS = ("td3", "sac")
 SETTINGS = ("project", "sb3")
 CSV_NAME = "sb3_peer.csv"
+# Rows are appended to the CSV, keyed by env, algorithm, setting, budget and seed: its inputs are none, so that
+# every call (the tuning study's three settings of two envs) adds to one folder.
+OUTPUTS = Outputs("benchmarks/sb3_peer.py", (CSV_NAME,), in_place=(CSV_NAME,))
 # The table's columns, then what shows the budget was the project's.
 CSV_COLUMNS = [
     "env",
@@ -472,6 +479,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "--max-steps", type=_positive, default=None, help="shorter episodes than the env's (smoke tests only)"
     )
     parser.add_argument("--threads", type=_positive, default=1, help="torch.set_num_threads (default 1, as train.py)")
+    add_overwrite_option(parser)
     args = parser.parse_args(argv)
     if len(set(args.seeds)) != len(args.seeds):
         parser.error(f"--seeds: a seed is given twice: {args.seeds}")
@@ -495,7 +503,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as err:
         fail(f"the budget (--total-episodes {args.total_episodes}, --max-steps {args.max_steps}): {err}")
     try:
-        check_output_folder(args.out)
+        check_outputs(args.out, OUTPUTS, {}, args.overwrite)
         csv_path = args.out / CSV_NAME
         done = {(*run_key(row), row["seed"]): row for row in read_rows(csv_path)}
     except ConfigError as err:
@@ -524,6 +532,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"{row['frames']} frames, {row['updates']} updates, {row['seconds']:.0f} s"
             )
         rows.append(row)
+    record_outputs(args.out)
     print(f"\n{args.env} (protocol {PROTOCOL}, {protocol.total_episodes} training episodes), {csv_path}:\n")
     print(TABLE_HEADER)
     print(table_row(rows))

@@ -33,6 +33,8 @@ from hyperrl.control import (
     start_state,
 )
 from hyperrl.control.command import main
+from hyperrl.control.gap import MethodResult
+from hyperrl.control.tables import REACH_COLUMNS, format_markdown, gap_rows
 from hyperrl.envs import GyreEnv, KSEnv, make_env
 from hyperrl.envs.rollouts import rollout_returns
 
@@ -276,6 +278,7 @@ def test_cli_writes_the_gap_on_identical_instances(tmp_path, capsys):
         "return_std",
         "normalized",
         "seconds_per_step",
+        *REACH_COLUMNS,  # after the columns the SPEC fixes
     ]
     assert [(r["agent"], r["seed"]) for r in rows] == [
         ("td3", "0"),
@@ -306,6 +309,44 @@ def test_cli_writes_the_gap_on_identical_instances(tmp_path, capsys):
     assert meta["seeds_present"] == {"td3": [0, 1], "td3_nomu": [0]} and meta["mpc"]["horizon"] == 8
     assert "| mpc |" in (out / "oc_gap.md").read_text()
     assert "| mpc |" in capsys.readouterr().out
+
+
+def test_the_gap_reports_how_often_and_how_fast_each_controller_reaches_the_gyre_goal(tmp_path):
+    runs = tmp_path / "runs"
+    wide_goal = GYRE_PARAM | {"goal_tolerance": 0.12}  # a goal 0.35 wide: MPC reaches 6 of these 8 in 1 to 27 steps
+    _save_run(runs / "td3" / "seed0", "td3", wide_goal, 0)
+    out = tmp_path / "gap"
+    assert main([str(runs), "--episodes", "8", "--out", str(out), "--max-steps", "40", *TINY_MPC]) == 0
+    with open(out / "oc_gap.csv", newline="") as fh:
+        rows = {r["agent"]: r for r in csv.DictReader(fh)}
+    with open(out / "oc_episodes.csv", newline="") as fh:
+        lengths = [int(e["length"]) for e in csv.DictReader(fh) if e["agent"] == "mpc"]
+    mpc = rows["mpc"]
+    rate, mean = float(mpc["reach_rate"]), float(mpc["return_mean"])
+    assert 0 < rate < 1, "the instances should split into reaching and never-reaching episodes"
+    # An episode shorter than the time limit ended at its goal; 8 instances give rates in eighths.
+    assert rate == pytest.approx(sum(n < 40 for n in lengths) / 8)
+    reached = [n for n in lengths if n < 40]
+    assert float(mpc["steps_to_reach"]) == pytest.approx(float(np.median(reached)))
+    split = rate * float(mpc["return_reached"]) + (1 - rate) * float(mpc["return_not_reached"])
+    assert split == pytest.approx(mean, rel=1e-5), "the cost split recombines to the mean return"
+    for row in rows.values():
+        if row["reach_rate"] in ("0.0", "0"):
+            assert row["steps_to_reach"] == "" and row["return_reached"] == ""
+    assert "| reached | steps to reach |" in (out / "oc_gap.md").read_text()
+
+
+def test_the_reach_columns_are_empty_for_a_system_that_cannot_terminate():
+    assert GyreEnv.terminates and not KSEnv.terminates
+    n = 4
+    results = [
+        MethodResult(name, None, -torch.arange(1.0, n + 1), torch.full((n,), 10), torch.zeros(n, dtype=torch.bool),
+                     0.0, 0.0, torch.zeros(n, 2), torch.zeros(n, 8))
+        for name in ("mpc", "random")
+    ]  # fmt: skip
+    rows = gap_rows(results, "ks_param", terminates=KSEnv.terminates)
+    assert all(row[k] is None for row in rows for k in REACH_COLUMNS)
+    assert "reached" not in format_markdown(rows, {"env": "ks_param", "episodes": n, "seed": 0})
 
 
 def _one_line_error(capsys, argv) -> str:

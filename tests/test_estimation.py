@@ -249,7 +249,10 @@ def test_robustness_writes_its_table_and_measures_only_what_it_lacks(tmp_path):
     assert main(["robustness", str(runs / "td3/seed0"), *common]) == 0
     lines = (tmp_path / RETURNS_FILE).read_text().splitlines()
     assert len(lines) == 3  # true, noisy:0.1, nominal
-    assert main(["robustness", str(runs / "td3/seed0"), str(runs / "td3_nomu/seed0"), *common]) == 0
+    more = ["robustness", str(runs / "td3/seed0"), str(runs / "td3_nomu/seed0"), *common]
+    with pytest.raises(SystemExit):  # more runs replace the table of one: asked for with --overwrite
+        main(more)
+    assert main([*more, "--overwrite"]) == 0
     assert (tmp_path / RETURNS_FILE).read_text().splitlines()[:3] == lines  # kept, not measured again
     assert len((tmp_path / RETURNS_FILE).read_text().splitlines()) == 6
     with open(tmp_path / "robustness.csv") as fh:
@@ -261,7 +264,7 @@ def test_robustness_writes_its_table_and_measures_only_what_it_lacks(tmp_path):
     assert (tmp_path / "robustness_gyre_param.png").exists() and (tmp_path / "estimation_error_gyre_param.png").exists()
     with open(tmp_path / RETURNS_FILE, "a") as fh:  # a kill in the middle of a line
         fh.write('{"run": "td3')
-    assert main(["robustness", str(runs / "td3/seed0"), *common]) == 0
+    assert main([*more]) == 0  # the same inputs: resumed
     assert len((tmp_path / RETURNS_FILE).read_text().splitlines()) == 6
 
 

@@ -43,8 +43,12 @@ TOY = {
     },
     "max_steps": 20,
 }
-# Every agent that learns from a replay buffer; SHAC needs a differentiable transition (tests/test_shac.py).
-AGENTS = sorted(p.stem for p in (ROOT / "conf/agent").glob("*.yaml") if "algorithm: shac" not in p.read_text())
+# Every agent that learns from a replay buffer; SHAC and DAgger need a transition (tests/test_shac.py, test_dagger.py).
+AGENTS = sorted(
+    p.stem
+    for p in (ROOT / "conf/agent").glob("*.yaml")
+    if not {"algorithm: shac", "algorithm: dagger"} & set(p.read_text().splitlines())
+)
 QUIET = ["protocol=smoke", "logger.wandb.mode=disabled", "logger.progress=false", "device=cpu"]
 SUBPROCESS_ENV = {
     **os.environ,

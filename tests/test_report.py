@@ -274,6 +274,20 @@ def test_comparisons_equal_a_direct_count_and_reach_the_cli(tmp_path):
     )
 
 
+def test_without_rliable_the_report_says_how_to_install_it_before_any_work(tmp_path, capsys, monkeypatch):
+    import hyperrl.report.command as command
+
+    for name in ("rliable", "rliable.library", "rliable.metrics"):  # what an import finds where it is not installed
+        monkeypatch.setitem(sys.modules, name, None)
+    monkeypatch.setattr(command, "load_runs", lambda *_: pytest.fail("the report read runs without rliable"))
+    synthetic_study(tmp_path / "runs", np.random.default_rng(6))
+    with pytest.raises(SystemExit) as err:
+        main([str(tmp_path / "runs"), "--out", str(tmp_path / "out")])
+    assert err.value.code == 2
+    assert capsys.readouterr().err == "error: the report needs rliable: pip install -e '.[report]'\n"
+    assert not (tmp_path / "out").exists()
+
+
 # ---------------------------------------------------------------------------- the report, byte for byte
 EXPECTED = Path(__file__).parent / "data" / "report"
 REPORT_FILES = ("results.csv", "comparisons.csv", "results.md")

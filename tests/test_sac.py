@@ -286,7 +286,10 @@ def test_sac_agents_build_on_the_ks_env():
     [
         (["agent=hyperl_sac", "env.A_range=[0.4,0.1]"], "A_range is reversed"),
         (["agent=hyperl_sac", "agent.alpha_lr=0"], "agent.alpha_lr must be a finite number > 0, got 0"),
-        (["agent=hyperl_sac", "agent.algorithm=ppo"], "agent.algorithm must be one of ['td3', 'sac', 'shac']"),
+        (
+            ["agent=hyperl_sac", "agent.algorithm=ppo"],
+            "agent.algorithm must be one of ['td3', 'sac', 'shac', 'dagger']",
+        ),
         (["agent=hyperl_sacc"], "'hyperl_sac', 'hyperl_shac', 'sac'"),  # the unknown-agent line lists the agents
         # the same checks as test_train.py's, with this agent: in the slow suite (a process each)
         pytest.param(

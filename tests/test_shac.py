@@ -5,23 +5,28 @@ from __future__ import annotations
 
 import csv
 import math
+import shlex
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torch import nn
 
+import hyperrl.training.persistence as persistence
 import hyperrl.training.physics_loop as shac_training
 from hyperrl.agents.policy import load_policy
 from hyperrl.agents.shac import SHACLoss, WindowStart, build_shac_agent, rollout_window
 from hyperrl.common.errors import ConfigError
 from hyperrl.envs import GyreEnv, KSEnv
 from hyperrl.evaluation.rollouts import evaluate_run
-from hyperrl.training.train import train
+from hyperrl.training.persistence import config_differences, recorded_config
+from hyperrl.training.train import prepare_run, train
 from tests.smoke_config import make_cfg
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -119,6 +124,30 @@ def test_a_diverging_ks_row_is_truncated_at_its_last_finite_state():
     assert torch.isfinite(window["next", "state"]).all()
 
 
+def test_the_target_net_keeps_target_keep_of_itself_as_shacs_target_critic_alpha():
+    env = GyreEnv(batch_size=[2], seed=0)
+    agent = build_shac_agent("shac", env, {"hidden": [8, 8]})  # SHAC's default, target_keep 0.2
+    target, value = agent.loss.target_value_network_params, agent.loss.value_network_params
+    target.apply(lambda t: t.data.fill_(1.0))
+    value.apply(lambda t: t.data.fill_(6.0))
+    agent.target_updater.step()  # NVlabs/DiffRL: target = alpha * target + (1 - alpha) * critic, alpha = 0.2
+    assert all(torch.allclose(t, torch.full_like(t, 0.2 * 1.0 + 0.8 * 6.0)) for t in target.values(True, True))
+
+
+def test_a_shac_agent_refuses_tau_which_would_read_its_target_rate_the_other_way(tmp_path):
+    with pytest.raises(ConfigError, match=r"agent.tau is the TD3 and SAC target rate; .* agent.target_keep .*=0.2$"):
+        train(make_cfg("agent=shac", "agent.tau=0.2"), tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+
+
+def test_the_window_is_the_systems_own_unless_the_config_names_one():
+    ks = KSEnv(nu_range=(-0.25, 0.25), batch_size=[2], seed=0, burn_in=1.0)
+    gyre = GyreEnv(batch_size=[2], seed=0)
+    assert build_shac_agent("hyperl_shac", ks, {"hidden": [8], "embedding": [4, 4, 4]}).config.window == 128
+    assert build_shac_agent("shac", gyre, {"hidden": [8, 8]}).config.window == 16
+    assert build_shac_agent("shac", ks, {"hidden": [8, 8], "window": 8}).config.window == 8
+
+
 def _rows(run_dir: Path) -> list[dict[str, str]]:
     """``metrics.csv`` without its wall-clock column."""
     with open(run_dir / "metrics.csv", newline="") as fh:
@@ -162,6 +191,36 @@ def test_an_interrupted_shac_run_resumes_to_the_same_run(tmp_path, monkeypatch):
     assert all(torch.equal(whole[k], cut[k]) for k in whole)
 
 
+@pytest.mark.parametrize(("env", "window"), [("gyre_param", 16), ("ks_param", 128)])
+def test_a_smoke_run_of_a_shac_agent_takes_three_actor_steps_with_its_systems_window(tmp_path, env, window):
+    summary = train(make_cfg("agent=shac", f"env={env}"), tmp_path)
+    assert summary["episodes"] == 6 and summary["updates"] >= 3  # 2 rows: 2 episodes a window, not 64 in one
+    assert [int(r["updates"]) for r in _rows(tmp_path)] == [1, 1, 2, 2, 3, 3]
+    recorded = OmegaConf.load(tmp_path / "config.yaml").agent  # the number, not null: the run's files say it
+    assert (recorded.window, recorded.target_keep) == (window, 0.2)
+    assert load_policy(tmp_path).record["agent_config"]["window"] == window
+
+
+def test_a_shac_smoke_run_killed_after_a_checkpoint_resumes_to_the_uninterrupted_run(tmp_path, monkeypatch):
+    cfg = make_cfg("agent=hyperl_shac")
+    train(cfg, tmp_path / "whole")
+    real_save, saves = persistence.save_atomically, {"n": 0}
+
+    def save_then_die(obj, path):
+        real_save(obj, path)
+        saves["n"] += 1
+        if saves["n"] == 2:  # the second window's checkpoint: 4 of the 6 episodes are in metrics.csv
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(persistence, "save_atomically", save_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, tmp_path / "cut")
+    assert len(_rows(tmp_path / "cut")) == 4 and not (tmp_path / "cut" / "summary.json").exists()
+    monkeypatch.setattr(persistence, "save_atomically", real_save)
+    assert train(make_cfg("agent=hyperl_shac", "resume=true"), tmp_path / "cut")["updates"] == 3
+    assert _rows(tmp_path / "cut") == _rows(tmp_path / "whole")
+
+
 def test_a_system_without_a_transition_and_a_two_stage_source_are_refused_before_any_work(tmp_path):
     cfg = make_cfg("agent=shac", *TINY, "env=pendulum_param")
     with pytest.raises(ConfigError, match="^pendulum_param has no differentiable transition; shac needs one$"):
@@ -180,3 +239,37 @@ def test_train_py_prints_one_line_for_a_system_without_a_transition(tmp_path):
     assert done.returncode == 2
     expected = "error: pendulum_param has no differentiable transition; shac needs one"
     assert done.stderr.strip().splitlines() == [expected]
+
+
+STUDY = ROOT / "docs" / "results" / "cpu-quick" / "shac"
+
+
+def study_overrides(env: str) -> list[str]:
+    """The overrides of ``run.sh``'s command line for ``env``, without the sweep's values (``-m``, ``seed=0,1,2``)."""
+    script = (STUDY / "run.sh").read_text().replace("\\\n", " ")
+    line = next(line for line in script.splitlines() if "+study=shac" in line and f"env={env}" in line)
+    words = shlex.split(line)
+    words = words[words.index("train.py") + 1 :]
+    overrides = [word for word in words if "=" in word and not word.startswith("seed=")]
+    if "--config-dir" in words:  # the example's configs: the same search path, for compose
+        overrides.append(f"hydra.searchpath=[file://{ROOT / words[words.index('--config-dir') + 1]}]")
+    return overrides
+
+
+@pytest.mark.skipif(not (STUDY / "runs").is_dir(), reason="no committed SHAC study")
+def test_the_committed_shac_runs_keep_their_windows_under_the_systems_default(monkeypatch):
+    """``window: null`` resolves to the number those runs recorded (16, or 128 on KS): no run differs by its window.
+
+    The one key that may differ is ``agent.tau``: the study's runs were made with SoftUpdate(tau=0.2), i.e.
+    keeping 0.8 of the target, before ``target_keep`` (SHAC's 0.2) replaced it; until it is re-run, that is
+    the difference ``resume=auto`` names.
+    """
+    monkeypatch.syspath_prepend(str(ROOT / "examples" / "reaction_diffusion"))
+    folders = sorted((STUDY / "runs").glob("*/*/seed*"))
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        for folder in folders:
+            env, agent, seed = folder.parts[-3], folder.parts[-2], folder.name.removeprefix("seed")
+            cfg = compose("config", overrides=["+study=shac", *study_overrides(env), f"agent={agent}", f"seed={seed}"])
+            current = prepare_run(cfg, folder.parent / "not-a-run").config
+            differences = config_differences(recorded_config(folder), current)
+            assert all(d.startswith("agent.tau: 0.2 in the run, 0.005 now") for d in differences), (folder, differences)

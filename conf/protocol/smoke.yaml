@@ -17,3 +17,6 @@ agent:
   # SHAC's rows (read by shac agents only): 2 episodes at a time, as n_envs, so that the 6 episodes take 3
   # windows (3 actor steps) instead of ending together in the first window of 64 rows.
   rollout_envs: 2
+  # DAgger's teacher (read by dagger agents only): the system's MPC with 2 refinements instead of its 4 (gyre) or
+  # 15 (KS), so that the labels of a smoke run take seconds.
+  teacher_iterations: 2

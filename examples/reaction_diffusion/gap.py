@@ -21,7 +21,8 @@ episodes per cell (:func:`hyperrl.evaluation.evaluate_grid`, one seed), and
 ``--no-mpc`` leaves MPC out (its columns empty). On the default 9 x 9 map with 16 episodes per cell, MPC
 plans for all 1296 episodes at once.
 
-Bad input is one line ``error: ...`` and exit code 2, before any work.
+Bad input is one line ``error: ...`` and exit code 2, before any work; so is a DIR that holds outputs of another
+command or of other inputs, unless ``--overwrite`` (:mod:`hyperrl.common.outputs`).
 """
 
 from __future__ import annotations
@@ -47,10 +48,11 @@ from lqr import lqr_policy, optimal_cost  # noqa: E402
 from reaction_diffusion import ReactionDiffusionEnv  # noqa: E402
 
 from hyperrl.agents.policy import load_policy  # noqa: E402
-from hyperrl.common.cli import OneLineArgumentParser  # noqa: E402
+from hyperrl.common.cli import OneLineArgumentParser, add_overwrite_option  # noqa: E402
 from hyperrl.common.errors import ConfigError, fail  # noqa: E402
-from hyperrl.common.files import save_figure, write_csv  # noqa: E402
-from hyperrl.common.run_folder import find_runs  # noqa: E402
+from hyperrl.common.files import record_outputs, save_figure, write_csv  # noqa: E402
+from hyperrl.common.outputs import Outputs, check_outputs  # noqa: E402
+from hyperrl.common.run_folder import find_runs, run_inputs  # noqa: E402
 from hyperrl.control import mpc, mpc_settings  # noqa: E402
 from hyperrl.envs import make_env, resolve_system  # noqa: E402
 from hyperrl.envs.rollouts import rollout_returns  # noqa: E402
@@ -62,6 +64,7 @@ COLUMNS = [
     "agent", "seed", "lam", "c", "return_mean", "random_return_mean", "lqr_return_mean", "bound_mean", "gap",
     "cost_ratio", "lqr_saturated_episodes", "in_training_range", "run", "mpc_return_mean", "mpc_cost_ratio",
 ]  # fmt: skip
+OUTPUTS = Outputs("examples/reaction_diffusion/gap.py", ("gap.csv", "gap_summary.csv", "gap_*.png", "gap.json"))
 
 
 def _parse(argv: list[str] | None):
@@ -73,6 +76,7 @@ def _parse(argv: list[str] | None):
     parser.add_argument("--seed", type=int, default=0, help="seed of the shared episodes")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--no-mpc", dest="mpc", action="store_false", help="leave MPC out")
+    add_overwrite_option(parser)
     args = parser.parse_args(argv)
     if args.cells < 1:
         raise ConfigError(f"--cells must be >= 1, got {args.cells}")
@@ -80,6 +84,11 @@ def _parse(argv: list[str] | None):
         raise ConfigError(f"--episodes-per-cell must be >= 1, got {args.episodes_per_cell}")
     if args.out.exists() and not args.out.is_dir():
         raise ConfigError(f"--out {args.out} exists and is not a folder")
+    inputs = {
+        "runs": run_inputs(args.runs, args.out),
+        **{k: getattr(args, k) for k in ("cells", "episodes_per_cell", "seed", "mpc")},
+    }
+    check_outputs(args.out, OUTPUTS, inputs, args.overwrite)
     return args
 
 
@@ -214,6 +223,7 @@ def main(argv: list[str] | None = None) -> int:
         "runs": [str(r["path"]) for r in runs],
     }
     (args.out / "gap.json").write_text(json.dumps(settings, indent=2))
+    record_outputs(args.out, ["gap.csv", "gap_summary.csv", "gap.json", *(f"gap_{agent}.png" for agent in gaps)])
     log.info("wrote %s", args.out / "gap.csv")
     return 0
 

@@ -4,6 +4,7 @@
 - :mod:`~hyperrl.agents.base`: :class:`Agent` (actor, critics, exploration, loss, optimisers), :func:`build_agent`;
 - :mod:`~hyperrl.agents.td3`, :mod:`~hyperrl.agents.sac`: each family's loss and update;
 - :mod:`~hyperrl.agents.shac`: SHAC, learning through the system's differentiable transition;
+- :mod:`~hyperrl.agents.dagger`: DAgger, learning by imitation of a teacher (the training loop's MPC);
 - :mod:`~hyperrl.agents.policy`: the portable policy file ``actor.pt``.
 """
 

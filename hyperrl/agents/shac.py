@@ -94,6 +94,12 @@ def target_updater(loss: SHACLoss, target_keep: float) -> SoftUpdate:
 
     ``target <- target_keep * target + (1 - target_keep) * value``: SHAC's ``target_critic_alpha``, which is
     TorchRL's ``eps`` (``tau = 1 - eps``).
+
+    Example:
+        >>> from hyperrl.envs import GyreEnv
+        >>> agent = build_shac_agent("shac", GyreEnv(batch_size=[2], seed=0), {"hidden": [8, 8]})
+        >>> agent.target_updater.eps, target_updater(agent.loss, 0.5).eps  # SHAC's default, then another
+        (0.2, 0.5)
     """
     with warnings.catch_warnings():  # TorchRL warns below eps 0.5, a rate unusual for DQN-style targets: SHAC's is 0.2
         warnings.filterwarnings("ignore", message="Found an eps value < 0.5", category=UserWarning)

@@ -1,4 +1,4 @@
-"""What every command line shares: an argument parser whose errors are one line, a probe of ``--out``, ``--overwrite``."""
+"""What every command line shares: a parser whose errors are one line, a probe of ``--out``, and ``--overwrite``."""
 
 from __future__ import annotations
 

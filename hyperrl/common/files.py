@@ -9,6 +9,7 @@ message of a command names the file the user knows.
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
 import pickle
@@ -16,7 +17,7 @@ import shutil
 import tempfile
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import TYPE_CHECKING, Any
 
 import torch
@@ -32,6 +33,9 @@ __all__ = [
     "write_csv",
     "save_figure",
     "staged_outputs",
+    "MANIFEST_FILE",
+    "claim_folder",
+    "record_outputs",
     "load_plain",
 ]
 
@@ -182,11 +186,12 @@ def save_atomically(obj: Any, path: Path) -> None:
 def staged_outputs(out: Path, claim: OutputClaim | None = None) -> Iterator[Path]:
     """A scratch folder beside ``out`` to write a command's outputs into; they move into ``out`` when the block ends.
 
-    All or nothing: if the block fails, ``out`` is left as it was and the scratch folder is removed. Every command
-    line that writes a folder of outputs (``--out``) writes through it. Once the files are in, the folder's
-    manifest records them under ``claim``, by default the folder's last
-    :func:`~hyperrl.common.outputs.check_outputs` (and the earlier outputs it replaces go); without either,
-    no manifest is written.
+    All or nothing: if the block fails, ``out`` is left as it was and the scratch folder is removed; an ``OSError``
+    of a file in the scratch folder is raised again naming the file of ``out`` it was to become (the one the user
+    knows). Every command line that writes a folder of outputs (``--out``) writes through it. Once the files are
+    in, the folder's manifest records them under ``claim``, by default the folder's last
+    :func:`~hyperrl.common.outputs.check_outputs` (and the earlier outputs it replaces go); without either, no
+    manifest is written.
 
     Example:
         >>> import tempfile
@@ -201,10 +206,11 @@ def staged_outputs(out: Path, claim: OutputClaim | None = None) -> Iterator[Path
     scratch = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
     try:
         yield scratch
-        written = _move_into(scratch, out)
-        from hyperrl.common.outputs import record_outputs  # lazy: the manifest's module writes through this one
-
-        record_outputs(out, written, claim)
+        record_outputs(out, _move_into(scratch, out), claim)
+    except OSError as err:
+        if err.filename is None or not Path(err.filename).is_relative_to(scratch):
+            raise
+        raise OSError(err.errno, err.strerror, str(out / Path(err.filename).relative_to(scratch))) from None
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
 
@@ -220,6 +226,57 @@ def _move_into(source: Path, target: Path, prefix: str = "") -> list[str]:
             os.replace(item, target / item.name)
             moved.append(prefix + item.name)
     return moved
+
+
+# ---------------------------------------------------------------------------- the manifest of an output folder
+#: The manifest of an output folder (:mod:`hyperrl.common.outputs`). Hidden, so that a folder's listing, its globs
+#: (``*.csv``) and the files a study commits show the command's outputs alone; every refusal names it.
+MANIFEST_FILE = ".hyperrl-outputs.json"
+MANIFEST_FORMAT = 1
+# The claims checked and not yet recorded, by folder: staged_outputs(out) records the one of its folder, so that a
+# writer that knows nothing of manifests (control's write_outputs) still leaves one.
+_CLAIMS: dict[str, OutputClaim] = {}
+
+
+def _remove(out: Path, name: str) -> None:
+    """Remove the earlier output ``name`` of ``out``, and the folders it leaves empty; nothing outside ``out``."""
+    relative = PurePosixPath(name)
+    if relative.is_absolute() or ".." in relative.parts:  # a manifest edited by hand names only its own folder
+        return
+    path = out.joinpath(*relative.parts)
+    if path.is_file() or path.is_symlink():
+        path.unlink()
+    parent = path.parent
+    while parent != out and parent.is_dir() and not any(parent.iterdir()):
+        parent.rmdir()
+        parent = parent.parent
+
+
+def claim_folder(claim: OutputClaim) -> None:
+    """Keep ``claim`` (:func:`~hyperrl.common.outputs.check_outputs`'s) for its folder's next :func:`record_outputs`."""
+    _CLAIMS[str(Path(claim.out).resolve())] = claim
+
+
+def record_outputs(out: str | Path, written: Iterable[str] = (), claim: OutputClaim | None = None) -> None:
+    """Record ``written`` (relative paths) in ``out``'s manifest, :data:`MANIFEST_FILE`, under ``claim`` (default:
+    the folder's last :func:`~hyperrl.common.outputs.check_outputs`), after removing the earlier outputs it
+    replaces; nothing without a claim.
+
+    :func:`staged_outputs` calls it once the new files are in; a command that writes into ``out`` directly
+    (appending rows) calls it itself.
+    """
+    out = Path(out)
+    registered = _CLAIMS.pop(str(out.resolve()), None)
+    claim = claim or registered
+    if claim is None:
+        return
+    names = set(written) | {name for name in claim.outputs.in_place if (out / name).is_file()}
+    for name in sorted(set(claim.replaces) - names):
+        _remove(out, name)
+    parts = {**claim.kept, claim.outputs.part: {"inputs": claim.inputs, "files": sorted(names)}}
+    manifest = {"format": MANIFEST_FORMAT, "command": claim.outputs.command, "parts": parts}
+    out.mkdir(parents=True, exist_ok=True)
+    write_atomically(out / MANIFEST_FILE, (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode())
 
 
 def load_plain(path: Path, what: str, map_location: torch.device | str = "cpu") -> Any:

@@ -2,8 +2,8 @@
 
 Every command line that writes a folder of outputs (``--out``) calls :func:`check_outputs` right after parsing
 its arguments, before any work, and writes through :func:`~hyperrl.common.files.staged_outputs`, which then
-records in the folder's manifest, :data:`MANIFEST_FILE`, the command, its inputs (the run folders it read,
-relative to the folder, and the arguments that change its outputs) and the files it wrote. The rules:
+records in the folder's manifest, :data:`~hyperrl.common.files.MANIFEST_FILE`, the command, its inputs (the RUN
+arguments, relative to the folder, and the arguments that change its outputs) and the files it wrote. The rules:
 
 - a missing or empty folder is free;
 - a manifest of the same command and inputs: the command regenerates its own outputs (and removes those of its
@@ -33,14 +33,10 @@ from typing import Any
 
 from hyperrl.common.cli import check_output_folder
 from hyperrl.common.errors import ConfigError
-from hyperrl.common.files import write_atomically
+from hyperrl.common.files import MANIFEST_FILE, MANIFEST_FORMAT, claim_folder
 
-__all__ = ["MANIFEST_FILE", "OutputClaim", "Outputs", "check_outputs", "input_path", "record_outputs"]
+__all__ = ["OutputClaim", "Outputs", "check_outputs", "input_path"]
 
-#: The manifest of an output folder. Hidden, so that a folder's listing, its globs (``*.csv``) and the files a
-#: study commits show the command's outputs alone; every refusal names it.
-MANIFEST_FILE = ".hyperrl-outputs.json"
-MANIFEST_FORMAT = 1
 SHOWN = 3  # files named in a refusal, then "and N more"
 
 
@@ -102,11 +98,6 @@ class OutputClaim:
     replaces: tuple[str, ...] = ()  # earlier outputs, removed once the new ones are in unless rewritten
 
 
-# The claims checked and not yet recorded, by folder: staged_outputs(out) records the one of its folder, so that
-# a writer that knows nothing of manifests (control's write_outputs) still leaves one.
-_CLAIMS: dict[str, OutputClaim] = {}
-
-
 def input_path(path: str | Path, out: str | Path) -> str:
     """``path`` as an input of a manifest: relative to the output folder, so that a study moved or cloned elsewhere
     (runs and outputs together) still regenerates its outputs.
@@ -133,10 +124,16 @@ def _differences(then: Mapping[str, Any], now: Mapping[str, Any]) -> str:
     said = []
     for key in sorted(set(then) | set(now)):
         old, new = then.get(key), now.get(key)
+        option = key.replace("_", "-")  # the inputs are named as their options
         if old != new:
             old_text, new_text = json.dumps(old), json.dumps(new)
-            short = len(old_text) + len(new_text) <= 80
-            said.append(f"{key}: {old_text} there, {new_text} now" if short else f"{key} differ")
+            if len(old_text) + len(new_text) <= 80:
+                said.append(f"{option}: {old_text} there, {new_text} now")
+            elif isinstance(old, list) and isinstance(new, list):
+                both = len(set(map(str, old)) & set(map(str, new)))
+                said.append(f"{option} differ: {len(old)} there, {len(new)} now, {both} in both")
+            else:
+                said.append(f"{option} differ")
     return "; ".join(said)
 
 
@@ -174,7 +171,6 @@ def check_outputs(out: str | Path, outputs: Outputs, inputs: Mapping[str, Any], 
         ...     check_outputs(out, maps, {"runs": ["../runs/b"]})
         ... except ConfigError as err:
         ...     print(str(err).split(": ", 1)[1])
-        ... # doctest: +ELLIPSIS
         it holds the outputs of python -m hyperrl.evaluate for other inputs (runs: ["../runs/a"] there, ...
     """
     out = Path(out)
@@ -187,7 +183,8 @@ def check_outputs(out: str | Path, outputs: Outputs, inputs: Mapping[str, Any], 
     replaces: tuple[str, ...] = ()
     if manifest is None:
         files = outputs.looked_at(out) if out.is_dir() else []
-        earlier = all(map(outputs.writes, files)) and any(outputs.writes(f, outputs.main or outputs.names[:1]) for f in files)
+        main = outputs.main or outputs.names[:1]
+        earlier = all(map(outputs.writes, files)) and any(outputs.writes(f, main) for f in files)
         if files and not earlier and not overwrite:
             others = [f for f in files if not outputs.writes(f)] or files
             raise ConfigError(
@@ -211,40 +208,5 @@ def check_outputs(out: str | Path, outputs: Outputs, inputs: Mapping[str, Any], 
         kept = {part: other for part, other in parts.items() if part != outputs.part}
         replaces = tuple(entry.get("files", [])) if entry is not None else ()
     claim = OutputClaim(out, outputs, inputs, kept, replaces)
-    _CLAIMS[str(out.resolve())] = claim
+    claim_folder(claim)
     return claim
-
-
-def _remove(out: Path, name: str) -> None:
-    """Remove the earlier output ``name`` of ``out``, and the folders it leaves empty; nothing outside ``out``."""
-    relative = PurePosixPath(name)
-    if relative.is_absolute() or ".." in relative.parts:  # a manifest edited by hand names only its own folder
-        return
-    path = out.joinpath(*relative.parts)
-    if path.is_file() or path.is_symlink():
-        path.unlink()
-    parent = path.parent
-    while parent != out and parent.is_dir() and not any(parent.iterdir()):
-        parent.rmdir()
-        parent = parent.parent
-
-
-def record_outputs(out: str | Path, written: Iterable[str] = (), claim: OutputClaim | None = None) -> None:
-    """Record ``written`` (relative paths) in ``out``'s manifest under ``claim`` (default: the folder's last
-    :func:`check_outputs`), after removing the earlier outputs it replaces; nothing without a claim.
-
-    :func:`~hyperrl.common.files.staged_outputs` calls it once the new files are in; a command that writes into
-    ``out`` directly (appending rows) calls it itself.
-    """
-    out = Path(out)
-    registered = _CLAIMS.pop(str(out.resolve()), None)
-    claim = claim or registered
-    if claim is None:
-        return
-    names = set(written) | {name for name in claim.outputs.in_place if (out / name).is_file()}
-    for name in sorted(set(claim.replaces) - names):
-        _remove(out, name)
-    parts = {**claim.kept, claim.outputs.part: {"inputs": claim.inputs, "files": sorted(names)}}
-    manifest = {"format": MANIFEST_FORMAT, "command": claim.outputs.command, "parts": parts}
-    out.mkdir(parents=True, exist_ok=True)
-    write_atomically(out / MANIFEST_FILE, (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode())

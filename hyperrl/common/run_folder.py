@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from hyperrl.common.errors import ConfigError
+from hyperrl.common.outputs import input_path
 
 __all__ = [
     "CHECKPOINT_FILE",
@@ -26,6 +27,7 @@ __all__ = [
     "agent_label",
     "find_runs",
     "is_run_folder",
+    "run_inputs",
 ]
 
 log = logging.getLogger(__name__)
@@ -95,6 +97,24 @@ def _runs_below(folder: Path) -> list[Path]:
         names = ", ".join(str(run.relative_to(folder)) for run in without)
         log.warning("skipped %d finished runs without %s: %s", len(without), POLICY_FILE, names)
     return [run for run in marked if is_run_folder(run)]
+
+
+def run_inputs(paths: Sequence[str | Path], out: str | Path) -> list[str]:
+    """The RUN arguments of a command as the inputs of its ``--out`` manifest (:mod:`hyperrl.common.outputs`).
+
+    Each is resolved and made relative to ``out`` (an ``actor.pt`` stands for its folder). A folder of runs
+    stays one input: the runs found below it may grow (a study's new seed), and the command regenerates its
+    outputs from them.
+
+    Example:
+        >>> run_inputs(["/study/runs/td3/seed0/actor.pt", "/study/runs/sac"], "/study/maps")
+        ['../runs/td3/seed0', '../runs/sac']
+    """
+    inputs = []
+    for raw in paths:
+        path = Path(raw)
+        inputs.append(input_path(path.parent if path.name == POLICY_FILE else path, out))
+    return inputs
 
 
 def agent_label(config: Mapping[str, Any]) -> str:

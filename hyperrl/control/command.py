@@ -4,7 +4,8 @@ Evaluates every finished policy found under the RUN paths (``actor.pt`` files, r
 searched recursively), MPC, the open loop (gyre only, by default), zero control and uniform random actions
 on the same N instances, and writes ``oc_gap.csv``, ``oc_episodes.csv``, ``oc_gap.md``, ``oc_gap.png`` and
 ``oc_gap.json`` into DIR (see :mod:`hyperrl.control.gap`). Bad input is one line ``error: …``, exit code 2,
-before any work.
+before any work; so is a DIR that holds outputs of another command or of other inputs, unless ``--overwrite``
+(:mod:`hyperrl.common.outputs`).
 
     python -m hyperrl.control docs/results/cpu-quick/runs/gyre_param --episodes 32 \\
         --out docs/results/cpu-quick/optimal-control/gyre_param
@@ -22,8 +23,10 @@ from pathlib import Path
 
 import torch
 
-from hyperrl.common.cli import OneLineArgumentParser, check_output_folder
+from hyperrl.common.cli import OneLineArgumentParser, add_overwrite_option
 from hyperrl.common.errors import ConfigError, fail, os_error
+from hyperrl.common.outputs import Outputs, check_outputs
+from hyperrl.common.run_folder import run_inputs
 from hyperrl.control.core import default_mpc
 from hyperrl.control.gap import compare, find_policy_runs
 from hyperrl.control.models import planning_model_class
@@ -31,6 +34,10 @@ from hyperrl.control.tables import format_markdown, write_outputs
 from hyperrl.envs import resolve_system
 
 logger = logging.getLogger("hyperrl.control")
+# The files write_outputs (hyperrl.control.tables) writes: the manifest's record of them.
+OUTPUTS = Outputs(
+    "python -m hyperrl.control", ("oc_gap.csv", "oc_episodes.csv", "oc_gap.md", "oc_gap.png", "oc_gap.json")
+)
 
 
 def _parser() -> OneLineArgumentParser:
@@ -61,7 +68,18 @@ def _parser() -> OneLineArgumentParser:
         ("terminal-weight", float),
     ):
         parser.add_argument(f"--mpc-{name}", type=kind, default=None, help=f"override the MPC default {name}")
+    add_overwrite_option(parser)
     return parser
+
+
+def _inputs(args) -> dict[str, object]:
+    """What the outputs are made of: the RUN arguments (relative to ``--out``) and every argument that changes them."""
+    return {
+        "runs": run_inputs(args.runs, args.out),
+        **{key: getattr(args, key) for key in ("episodes", "seed", "max_steps", "include_unfinished")},
+        **{key: getattr(args, key) for key in ("open_loop", "open_loop_iterations")},
+        **{key: value for key, value in vars(args).items() if key.startswith("mpc_")},
+    }
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -77,8 +95,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ConfigError(f"--open-loop-iterations must be >= 0, got {args.open_loop_iterations}")
         if args.out.exists() and not args.out.is_dir():
             raise ConfigError(f"--out {args.out} exists and is not a folder")
-        check_output_folder(args.out)
         runs = find_policy_runs(args.runs, include_unfinished=args.include_unfinished)
+        check_outputs(args.out, OUTPUTS, _inputs(args), args.overwrite)
         env_cfg = runs[0].env_cfg
         system = str(env_cfg.get("system"))
         try:

@@ -57,6 +57,7 @@ class MethodResult:
     seed: int | None
     returns: torch.Tensor
     lengths: torch.Tensor
+    terminated: torch.Tensor  # (episodes,) bool: the episode ended by the system's termination (reached its goal)
     seconds_per_step: float
     wall_seconds: float
     first_params: torch.Tensor = field(repr=False)
@@ -126,6 +127,7 @@ def _result(
         seed=seed,
         returns=stats["return"].detach().cpu().double(),
         lengths=lengths.cpu(),
+        terminated=stats["terminated"].cpu(),
         seconds_per_step=controller_seconds / active_steps,
         wall_seconds=wall,
         first_params=rollout["params"][..., 0, :].detach().cpu().double(),

@@ -13,7 +13,8 @@ __all__ = ["rollout_from", "rollout_returns"]
 
 
 def rollout_returns(rollout) -> dict[str, torch.Tensor]:
-    """Return, state cost, action cost and length of each row's first episode of a ``(..., T)`` rollout."""
+    """Return, state cost, action cost and length of each row's first episode of a ``(..., T)`` rollout, and
+    ``terminated``: whether that episode ended by the system's termination (the gyre's goal), not the time limit."""
     done = rollout["next", "done"].squeeze(-1)
     alive = (torch.cumsum(done.int(), dim=-1) - done.int()) == 0  # up to and including the first done
 
@@ -26,6 +27,7 @@ def rollout_returns(rollout) -> dict[str, torch.Tensor]:
         "state_cost": total("state_cost"),
         "action_cost": total("action_cost"),
         "length": alive.sum(-1),
+        "terminated": (rollout["next", "terminated"].squeeze(-1) & alive).any(-1),
     }
 
 

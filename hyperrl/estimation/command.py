@@ -8,7 +8,10 @@
 before any work: every argument of the subcommand is checked first (sizes and counts at least 1, or 2 for
 windows and episodes where an estimate needs them, margins and sigmas finite and >= 0, windows no longer than
 an episode, the env, the output folder, the runs, policies and estimator files readable and of the env's
-system), then the work starts.
+system), then the work starts. ``--out`` is refused, before any work too, when it holds outputs of another
+command or of other inputs, unless ``--overwrite`` (:mod:`hyperrl.common.outputs`); the three subcommands share a
+folder (their files never share a name), and robustness run again on the same inputs resumes from its
+``robustness_returns.jsonl``.
 """
 
 from __future__ import annotations
@@ -19,7 +22,6 @@ import math
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import matplotlib
 
@@ -27,17 +29,28 @@ matplotlib.use("Agg")  # a command-line tool writes files; it never opens window
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from omegaconf import OmegaConf  # noqa: E402
 from tqdm.auto import tqdm  # noqa: E402
 
 from hyperrl.agents.policy import load_policy  # noqa: E402
-from hyperrl.common.checks import check_seed  # noqa: E402
-from hyperrl.common.cli import OneLineArgumentParser, check_output_folder  # noqa: E402
+from hyperrl.common.cli import OneLineArgumentParser, add_overwrite_option  # noqa: E402
 from hyperrl.common.errors import ConfigError, fail  # noqa: E402
 from hyperrl.common.files import staged_outputs, write_csv  # noqa: E402
-from hyperrl.common.run_folder import agent_label, find_runs
+from hyperrl.common.outputs import input_path  # noqa: E402
+from hyperrl.common.run_folder import agent_label, find_runs, run_inputs  # noqa: E402
 from hyperrl.envs import make_env  # noqa: E402
 from hyperrl.envs.factory import resolve_system, system_label  # noqa: E402
+from hyperrl.estimation.arguments import (  # noqa: E402
+    check_common,
+    check_env,
+    check_estimator,
+    check_out,
+    env_input,
+    finite,
+    load_env_config,
+    positive,
+    window_fits,
+    with_max_steps,
+)
 from hyperrl.estimation.base import window_tensordict  # noqa: E402
 from hyperrl.estimation.common import DEFAULT_MARGIN, physical_index, training_ranges, widened_config  # noqa: E402
 from hyperrl.estimation.learned import ESTIMATOR_FILE, LearnedEstimator, fit_estimator, simulate_windows  # noqa: E402
@@ -53,98 +66,23 @@ from hyperrl.estimation.spec import ParamsSpec, parse_params_source  # noqa: E40
 from hyperrl.estimation.sysid import SystemIdentification  # noqa: E402
 
 log = logging.getLogger("hyperrl.estimation")
-CONF_ENV = Path(__file__).resolve().parents[2] / "conf" / "env"
-
-
-# ---------------------------------------------------------------------------- shared helpers
-def load_env_config(name: str) -> dict[str, Any]:
-    """``conf/env/<name>.yaml`` or the yaml at ``name``, without its Hydra ``defaults``; checked by building it."""
-    path = Path(name) if name.endswith((".yaml", ".yml")) else CONF_ENV / f"{name}.yaml"
-    if not path.is_file():
-        known = sorted(p.stem for p in CONF_ENV.glob("*.yaml"))
-        raise ConfigError(f"unknown env {name!r}: no {path}; known envs: {', '.join(known)}")
-    try:
-        cfg = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
-    except Exception as err:  # a yaml or interpolation error: OmegaConf raises many kinds
-        raise ConfigError(f"{path}: cannot read it ({type(err).__name__}: {err})") from None
-    if not isinstance(cfg, dict):
-        raise ConfigError(f"{path}: an env yaml is a mapping of keys, got {type(cfg).__name__}")
-    cfg.pop("defaults", None)
-    _check_env(cfg, str(path))
-    return cfg
-
-
-def _check_env(cfg: dict[str, Any], where: str) -> None:
-    """The env builds and has physical parameters to estimate, or a :class:`ConfigError` naming ``where``."""
-    try:
-        physical_index(make_env(cfg, batch_size=1, seed=0))
-    except ValueError as err:
-        raise ConfigError(f"{where}: {err}") from None
-
-
-def _positive(value: int | None, name: str, least: int = 1) -> None:
-    if value is not None and value < least:
-        raise ConfigError(f"--{name} must be >= {least}, got {value}")
-
-
-def _finite(value: float, name: str) -> None:
-    """A margin or a sigma: a finite number >= 0 (an infinite margin widens the range to all reals)."""
-    if not (math.isfinite(value) and value >= 0):
-        raise ConfigError(f"--{name} must be a finite number >= 0, got {value:g}")
-
-
-def _episode_steps(env_cfg: dict[str, Any], max_steps: int | None) -> tuple[int, str]:
-    """The steps of an episode of ``env_cfg`` under ``--max-steps``, and where that number comes from."""
-    if max_steps is not None:
-        return int(max_steps), "--max-steps"
-    return int(make_env(env_cfg, batch_size=1, seed=0).max_steps), "the env's max_steps"
-
-
-def _window_fits(window: int, env_cfg: dict[str, Any], max_steps: int | None, what: str) -> None:
-    # A window is read inside one episode: a longer one is never filled (no estimate, or no training data).
-    steps, source = _episode_steps(env_cfg, max_steps)
-    if window > steps:
-        raise ConfigError(
-            f"{what}: a window of {window} steps is longer than an episode of "
-            f"{env_cfg.get('name', env_cfg.get('system'))} ({steps} steps, {source}); give at most {steps}"
-        )
-
-
-def _check_estimator(estimator: LearnedEstimator, path: object, env_cfg: dict[str, Any]) -> None:
-    """A learned estimator reads the env's system, its observation layout, and windows that fit an episode."""
-    system = env_cfg.get("system")
-    if estimator.env_cfg.get("system") != system:
-        raise ConfigError(
-            f"the estimator {path} is for system {estimator.env_cfg.get('system')!r}, the env is of {system!r}"
-        )
-    env = make_env(env_cfg, batch_size=1, seed=0)
-    if estimator.step_dim != 2 * env.obs_dim + env.action_dim:
-        raise ConfigError(
-            f"the estimator {path} reads observations of {estimator.env.obs_dim} values and actions of "
-            f"{estimator.env.action_dim}; the env has {env.obs_dim} and {env.action_dim}"
-        )
-
-
-def _check_common(args) -> None:
-    _positive(args.max_steps, "max-steps")
-    _positive(args.threads, "threads")
-    try:
-        check_seed(args.seed, "--seed")
-    except ValueError as err:
-        raise ConfigError(str(err)) from None
 
 
 # ---------------------------------------------------------------------------- fit
 def _fit(args) -> int:
-    _positive(args.window, "window")
-    _positive(args.episodes, "episodes", 2)
-    _positive(args.epochs, "epochs")
+    positive(args.window, "window")
+    positive(args.episodes, "episodes", 2)
+    positive(args.epochs, "epochs")
     for width in args.hidden:
-        _positive(width, "hidden")
-    _finite(args.margin, "margin")
+        positive(width, "hidden")
+    finite(args.margin, "margin")
     env_cfg = load_env_config(args.env)
-    _window_fits(args.window, env_cfg, args.max_steps, "--window")
-    check_output_folder(args.out)
+    window_fits(args.window, env_cfg, args.max_steps, "--window")
+    check_out(
+        args, env=env_input(args.env, args.out), window=args.window,
+        policy=None if args.policy is None else run_inputs([args.policy], args.out)[0],
+        **{key: getattr(args, key) for key in ("episodes", "epochs", "hidden", "margin")},
+    )  # fmt: skip
     policy = None
     if args.policy is not None:
         try:
@@ -161,8 +99,8 @@ def _fit(args) -> int:
         max_steps=args.max_steps, margin=args.margin,
     )  # fmt: skip
     estimator.info["seconds"] = round(time.perf_counter() - start, 1)
-    args.out.mkdir(parents=True, exist_ok=True)
-    estimator.save(args.out / ESTIMATOR_FILE)
+    with staged_outputs(args.out) as scratch:
+        estimator.save(scratch / ESTIMATOR_FILE)
     log.info("wrote %s (held-out MAE %s, %.0f s)", args.out / ESTIMATOR_FILE, estimator.info["validation_mae"],
              estimator.info["seconds"])  # fmt: skip
     return 0
@@ -195,18 +133,13 @@ def _accuracy_rows(env_cfg, name: str, estimator, data, inside, seconds_per_esti
     return rows
 
 
-def _with_max_steps(env_cfg: dict[str, Any], max_steps: int | None) -> dict[str, Any]:
-    # The gyre's observation holds k / max_steps: an estimator must know the episode length its env has.
-    return env_cfg if max_steps is None else {**env_cfg, "max_steps": int(max_steps)}
-
-
 def _accuracy(args) -> int:
     for w in args.windows:
-        _positive(w, "windows", 2)  # sysid fits at least one transition
-    _positive(args.episodes, "episodes", 2)
-    _positive(args.iterations, "iterations", 0)  # 0: sysid's estimate is its best start
-    _positive(args.starts, "starts")
-    env_cfg = _with_max_steps(load_env_config(args.env), args.max_steps)
+        positive(w, "windows", 2)  # sysid fits at least one transition
+    positive(args.episodes, "episodes", 2)
+    positive(args.iterations, "iterations", 0)  # 0: sysid's estimate is its best start
+    positive(args.starts, "starts")
+    env_cfg = with_max_steps(load_env_config(args.env), args.max_steps)
     system = resolve_system(env_cfg["system"])
     if system.identification_problem is None:
         raise ConfigError(
@@ -214,16 +147,20 @@ def _accuracy(args) -> int:
             "estimate its mu"
         )
     for w in args.windows:
-        _window_fits(w, env_cfg, args.max_steps, "--windows")
-    check_output_folder(args.out)
+        window_fits(w, env_cfg, args.max_steps, "--windows")
+    check_out(
+        args, env=env_input(args.env, args.out), windows=args.windows,
+        learned=[input_path(path, args.out) for path in args.learned or []],
+        **{key: getattr(args, key) for key in ("episodes", "iterations", "starts")},
+    )  # fmt: skip
     learned = []
     for path in args.learned or []:
         try:
             estimator = LearnedEstimator.load(path)
         except (OSError, ValueError, KeyError, RuntimeError) as err:
             raise ConfigError(f"--learned {path}: {err}") from None
-        _check_estimator(estimator, path, env_cfg)
-        _window_fits(estimator.window, env_cfg, args.max_steps, f"--learned {path}")
+        check_estimator(estimator, path, env_cfg)
+        window_fits(estimator.window, env_cfg, args.max_steps, f"--learned {path}")
         learned.append(estimator)
     torch.set_num_threads(args.threads)
     rows = []
@@ -243,10 +180,10 @@ def _accuracy(args) -> int:
         for estimator in learned:
             if estimator.window == window:
                 rows += _accuracy_rows(env_cfg, "learned", estimator, data, inside, None)
-    args.out.mkdir(parents=True, exist_ok=True)
     header = ["env", "estimator", "window", "param", "in_training_range", "mae", "rmse", "mae_over_width",
               "windows", "seconds_per_estimate"]  # fmt: skip
-    write_csv(args.out / f"accuracy_{env_cfg['name']}.csv", header, rows)
+    with staged_outputs(args.out) as scratch:
+        write_csv(scratch / f"accuracy_{env_cfg['name']}.csv", header, rows)
     for row in rows:
         log.info("%s", ",".join(str(v) for v in row))
     return 0
@@ -267,29 +204,33 @@ def _sources(args) -> list[ParamsSpec]:
 
 
 def _robustness(args) -> int:
-    _positive(args.episodes, "episodes")
-    _positive(args.window, "window", 2)  # sysid fits at least one transition
-    _positive(args.every, "every")
-    _finite(args.margin, "margin")
+    positive(args.episodes, "episodes")
+    positive(args.window, "window", 2)  # sysid fits at least one transition
+    positive(args.every, "every")
+    finite(args.margin, "margin")
     specs = _sources(args)
     runs = find_runs(args.runs)
     configs = {run: read_run_config(run) for run in runs}
     envs = {c["env"]["name"] for c in configs.values()}
     if len(envs) > 1:
         raise ConfigError(f"the runs are of different envs ({', '.join(sorted(envs))}); give one env's runs")
-    env_cfg = _with_max_steps(next(iter(configs.values()))["env"], args.max_steps)
-    _check_env(env_cfg, f"the runs' env {env_cfg['name']}")
+    env_cfg = with_max_steps(next(iter(configs.values()))["env"], args.max_steps)
+    check_env(env_cfg, f"the runs' env {env_cfg['name']}")
     for spec in specs:
         try:
             spec.check_env(env_cfg)
         except ValueError as err:
             raise ConfigError(str(err)) from None
         if spec.kind == "sysid":
-            _window_fits(args.window, env_cfg, args.max_steps, "--window (sysid)")
+            window_fits(args.window, env_cfg, args.max_steps, "--window (sysid)")
         if spec.estimator is not None:
-            _check_estimator(spec.estimator, spec.path, env_cfg)
-            _window_fits(spec.estimator.window, env_cfg, args.max_steps, f"--sources {spec.label}")
-    check_output_folder(args.out)
+            check_estimator(spec.estimator, spec.path, env_cfg)
+            window_fits(spec.estimator.window, env_cfg, args.max_steps, f"--sources {spec.label}")
+    sources = [f"learned:{input_path(s.path, args.out)}" if s.kind == "learned" else s.label for s in specs]
+    check_out(
+        args, runs=run_inputs(args.runs, args.out), sources=sources,
+        **{key: getattr(args, key) for key in ("episodes", "window", "every", "margin")},
+    )  # fmt: skip
     out: Path = args.out
     returns_file = out / RETURNS_FILE
     settings = {k: getattr(args, k) for k in ("episodes", "seed", "margin", "window", "every", "max_steps")}
@@ -372,6 +313,7 @@ def _parser() -> OneLineArgumentParser:
     rob.add_argument("--every", type=int, default=20, help="steps between estimates (20)")
     rob.add_argument("--margin", type=float, default=DEFAULT_MARGIN, help="mu drawn this far beyond the range")
     for p in (fit, acc, rob):
+        add_overwrite_option(p)
         p.add_argument("--seed", type=int, default=0)
         p.add_argument("--max-steps", type=int, default=None, help="shorter episodes (quick looks)")
         p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (1)")
@@ -383,7 +325,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     torch.set_flush_denormal(True)
     args = _parser().parse_args(argv)
     try:
-        _check_common(args)
+        check_common(args)
         return {"fit": _fit, "accuracy": _accuracy, "robustness": _robustness}[args.command](args)
     except ConfigError as err:
         fail(str(err))

@@ -1,7 +1,8 @@
-"""Generalization maps and rollout figures of trained policies.
+"""Generalization maps (or curves) and rollout figures of trained policies.
 
     python -m hyperrl.evaluate RUN... --out DIR [--cells N] [--episodes-per-cell K] [--seed S] [--max-steps T]
-        [--params true|nominal|noisy:SIGMA|sysid|learned:PATH] [--window W] [--every K]
+        [--axes NAME [NAME]] [--params true|nominal|noisy:SIGMA|sysid|learned:PATH] [--window W] [--every K]
+        [--overwrite]
 
 RUN is a run folder (``actor.pt`` or ``checkpoint.pt`` beside ``config.yaml``) or a folder of runs, all of one
 env. Writes ``DIR/generalization.csv`` (one row per run and grid cell), one heatmap per run (``maps/``), the
@@ -12,6 +13,12 @@ with the true mu): the true values (default), the nominal centre of the training
 of ``SIGMA`` range widths drawn once per episode, or an online estimate (system identification over the last
 ``--window`` steps, or a learned estimator file), re-estimated every ``--every`` steps; the CSV's
 ``params_source`` column records it.
+
+The axes are the system class's ``map_axes``; ``--axes`` names one or two parameters instead. Over one (a system
+with one parameter, or ``--axes NAME``) it is a curve: the CSV has one axis column, and
+``generalization_<env>.png`` draws the return against the parameter per agent (mean over seeds, each seed thin,
+the training range shaded, the differences beside). A folder that holds outputs of another command or of other
+inputs is refused before any work unless ``--overwrite`` (:mod:`hyperrl.common.outputs`).
 """
 
 from __future__ import annotations
@@ -35,15 +42,16 @@ from tqdm.auto import tqdm  # noqa: E402
 
 from hyperrl.agents.policy import load_policy  # noqa: E402
 from hyperrl.common.checks import check_seed  # noqa: E402
-from hyperrl.common.cli import OneLineArgumentParser, check_output_folder  # noqa: E402
+from hyperrl.common.cli import OneLineArgumentParser, add_overwrite_option  # noqa: E402
 from hyperrl.common.errors import ConfigError, fail, os_error  # noqa: E402
 from hyperrl.common.files import save_figure, staged_outputs, write_csv  # noqa: E402
-from hyperrl.common.run_folder import CONFIG_FILE, REFERENCE_AGENT, find_runs  # noqa: E402
+from hyperrl.common.outputs import Outputs, check_outputs, input_path  # noqa: E402
+from hyperrl.common.run_folder import CONFIG_FILE, REFERENCE_AGENT, find_runs, run_inputs  # noqa: E402
 from hyperrl.envs import make_env, resolve_system  # noqa: E402
 from hyperrl.envs.factory import env_keywords, import_object  # noqa: E402
 from hyperrl.estimation import make_params_transform, parse_params_source  # noqa: E402
 from hyperrl.evaluation.maps import GridAxis, evaluate_grid, grid_values, map_axes, map_episodes_per_cell  # noqa: E402
-from hyperrl.evaluation.plots import map_grid_figure  # noqa: E402
+from hyperrl.evaluation.plots import generalization_curve_figure, map_grid_figure  # noqa: E402
 
 __all__ = ["EvaluatedRun", "difference_maps", "main"]
 
@@ -51,6 +59,7 @@ log = logging.getLogger(__name__)
 # Difference maps beyond "hyperl - <agent>": each hypernetwork agent against its MLP counterpart.
 COUNTERPARTS = {"hyperl_sac": "sac"}
 COLUMNS_AFTER_AXES = ["return_mean", "return_std", "episodes", "in_training_range"]
+OUTPUTS = Outputs("python -m hyperrl.evaluate", ("generalization.csv", "evaluation.json", "*.png", "maps/*.png"))
 
 
 @dataclass
@@ -80,7 +89,7 @@ def _load(path: Path) -> EvaluatedRun:
     return EvaluatedRun(path, dict(config["env"]), str(config["agent"]["name"]), int(config["seed"]), policy)
 
 
-def _training_box(env_cfg: dict[str, Any], axes: tuple[GridAxis, GridAxis]) -> tuple[tuple[float, float], ...]:
+def _training_box(env_cfg: dict[str, Any], axes: tuple[GridAxis, ...]) -> tuple[tuple[float, float], ...]:
     """The training range of each axis: the yaml's ``<name>_range``, else the constructor's default.
 
     A system whose ranges live elsewhere in its yaml (``system: gym``: ``parameters.<name>.range``) is asked
@@ -94,11 +103,12 @@ def _training_box(env_cfg: dict[str, Any], axes: tuple[GridAxis, GridAxis]) -> t
     return tuple(tuple(float(v) for v in r) for r in ranges)
 
 
-def _in_box(values: tuple[np.ndarray, np.ndarray], box) -> np.ndarray:
-    (lo_1, hi_1), (lo_2, hi_2) = box
+def _in_box(values: tuple[np.ndarray, ...], box) -> np.ndarray:
     tol = 1e-9
-    v1, v2 = values
-    return (v1 >= lo_1 - tol) & (v1 <= hi_1 + tol) & (v2 >= lo_2 - tol) & (v2 <= hi_2 + tol)
+    inside = np.ones(np.shape(values[0]), dtype=bool)
+    for v, (low, high) in zip(values, box, strict=True):  # one or two axes, every cell at once
+        inside &= (v >= low - tol) & (v <= high + tol)
+    return inside
 
 
 def _parse(argv: list[str] | None):
@@ -108,6 +118,9 @@ def _parse(argv: list[str] | None):
     parser.add_argument("--cells", type=int, default=9, help="cells per axis (default 9)")
     parser.add_argument("--episodes-per-cell", type=int, default=None, help="default: 32 for the gyre, 16 for KS")
     parser.add_argument("--seed", type=int, default=0, help="seed of the grid's starts and targets")
+    parser.add_argument(
+        "--axes", nargs="+", metavar="NAME", help="one parameter (a curve) or two (a map); default: its map_axes"
+    )
     parser.add_argument("--axis-1", type=float, nargs=2, metavar=("LOW", "HIGH"), help="range of the first axis")
     parser.add_argument("--axis-2", type=float, nargs=2, metavar=("LOW", "HIGH"), help="range of the second axis")
     parser.add_argument("--max-steps", type=int, default=None, help="shorter episodes than the env's (quick looks)")
@@ -120,6 +133,7 @@ def _parse(argv: list[str] | None):
     )
     parser.add_argument("--window", type=int, default=20, help="steps the system identification fits (20)")
     parser.add_argument("--every", type=int, default=20, help="steps between two estimates (20)")
+    add_overwrite_option(parser)
     args = parser.parse_args(argv)
     try:
         args.params_spec = parse_params_source(args.params)
@@ -141,11 +155,27 @@ def _parse(argv: list[str] | None):
         value = getattr(args, name)
         if value is not None and not value[0] <= value[1]:
             raise ConfigError(f"--{name.replace('_', '-')} must be LOW <= HIGH, got {value[0]} {value[1]}")
-    check_output_folder(args.out)
+    if args.axes is not None and len(args.axes) > 2:
+        raise ConfigError(f"--axes names one parameter (a curve) or two (a map), got {len(args.axes)}")
+    check_outputs(args.out, OUTPUTS, _inputs(args), args.overwrite)
     return args
 
 
-def _prepare(args) -> tuple[list[EvaluatedRun], tuple[GridAxis, GridAxis], int]:
+def _inputs(args) -> dict[str, Any]:
+    """What the outputs are made of: the RUN arguments (relative to ``--out``) and every argument that changes them."""
+    spec = args.params_spec
+    return {
+        "runs": run_inputs(args.runs, args.out),
+        "params": f"learned:{input_path(spec.path, args.out)}" if spec.kind == "learned" else spec.label,
+        "window": args.window if spec.kind == "sysid" else None,
+        "every": args.every if spec.kind in ("sysid", "learned") else None,
+        "rollouts": not args.no_rollouts,
+        **{key: getattr(args, key) for key in ("cells", "episodes_per_cell", "seed", "axes", "axis_1", "axis_2")},
+        "max_steps": args.max_steps,
+    }
+
+
+def _prepare(args) -> tuple[list[EvaluatedRun], tuple[GridAxis, ...], int]:
     runs = [_load(path) for path in find_runs(args.runs)]
     envs = sorted({run.env_cfg.get("name", "?") for run in runs})
     if len(envs) > 1:
@@ -155,12 +185,14 @@ def _prepare(args) -> tuple[list[EvaluatedRun], tuple[GridAxis, GridAxis], int]:
         )
     env_cfg = runs[0].env_cfg
     try:
-        axes = map_axes(env_cfg)
+        axes = map_axes(env_cfg, args.axes)
     except ValueError as err:
-        raise ConfigError(str(err)) from None
+        raise ConfigError(f"--axes: {err}" if args.axes else str(err)) from None
+    if len(axes) == 1 and args.axis_2 is not None:
+        raise ConfigError(f"--axis-2: the curve over {axes[0].name} has one axis; its range is --axis-1")
     axes = tuple(
         GridAxis(axis.name, *override) if override is not None else axis
-        for axis, override in zip(axes, (args.axis_1, args.axis_2), strict=True)
+        for axis, override in zip(axes, (args.axis_1, args.axis_2)[: len(axes)], strict=True)
     )
     episodes = args.episodes_per_cell or map_episodes_per_cell(env_cfg)
     try:
@@ -191,8 +223,42 @@ def _figures(
     runs: list[EvaluatedRun], axes, values, out: Path, rollouts: bool, max_steps: int | None, transform=None
 ) -> None:
     env_cfg, env_name = runs[0].env_cfg, runs[0].env_cfg.get("name", "env")
-    axis_1, axis_2 = ((a.name, v.numpy()) for a, v in zip(axes, values, strict=True))
     box = _training_box(env_cfg, axes)
+    if len(axes) == 1:
+        _curve_figure(runs, axes[0].name, values[0].numpy(), box[0], out, env_name)
+    else:
+        _map_figures(runs, axes, values, box, out, env_name)
+    if not rollouts:
+        return
+    first_seed = {}
+    for run in sorted(runs, key=lambda r: (r.agent, r.seed)):
+        first_seed.setdefault(run.agent, run.policy)
+    draw = resolve_system(env_cfg["system"]).rollout_figures
+    if draw is None:
+        return
+    for stem, fig in import_object(draw)(env_cfg, first_seed, max_steps=max_steps, transform=transform).items():
+        save_figure(fig, out / f"{stem}_{env_name}.png")
+
+
+def _seeds_label(agent: str, seeds: int) -> str:
+    return f"{agent} ({seeds} seed{'s' if seeds > 1 else ''})"
+
+
+def _curve_figure(runs: list[EvaluatedRun], name: str, values: np.ndarray, box, out: Path, env_name: str) -> None:
+    """``generalization_<env>.png``: each agent's return against the one parameter, and the differences."""
+    curves: dict[str, list[np.ndarray]] = defaultdict(list)
+    for run in runs:
+        curves[run.agent].append(run.grid["return_mean"].numpy())
+    titled = {_seeds_label(agent, len(c)): np.stack(c) for agent, c in sorted(curves.items())}
+    fig = generalization_curve_figure(
+        titled, (name, values), box, difference_maps(_maps_by_agent(runs)),
+        suptitle=f"{env_name}: the return against {name}, inside and outside the training range",
+    )  # fmt: skip
+    save_figure(fig, out / f"generalization_{env_name}.png")
+
+
+def _map_figures(runs: list[EvaluatedRun], axes, values, box, out: Path, env_name: str) -> None:
+    axis_1, axis_2 = ((a.name, v.numpy()) for a, v in zip(axes, values, strict=True))
     (out / "maps").mkdir(exist_ok=True)
     for run in runs:
         title = f"{env_name} {run.label}"
@@ -216,16 +282,6 @@ def _figures(
             ),
             out / f"difference_maps_{env_name}.png",
         )  # fmt: skip
-    if not rollouts:
-        return
-    first_seed = {}
-    for run in sorted(runs, key=lambda r: (r.agent, r.seed)):
-        first_seed.setdefault(run.agent, run.policy)
-    draw = resolve_system(env_cfg["system"]).rollout_figures
-    if draw is None:
-        return
-    for stem, fig in import_object(draw)(env_cfg, first_seed, max_steps=max_steps, transform=transform).items():
-        save_figure(fig, out / f"{stem}_{env_name}.png")
 
 
 def difference_maps(means: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -271,16 +327,17 @@ def main(argv: list[str] | None = None) -> int:
             {"run": str(run.path), "agent": run.agent, "seed": run.seed,
              "seconds": round(time.perf_counter() - start, 2), "cpu_seconds": round(time.process_time() - cpu, 2)}
         )  # fmt: skip
-        log.info("%s: %d cells x %d episodes in %.1f s", run.label, args.cells**2, episodes, timings[-1]["seconds"])
-        v1, v2 = run.grid[axes[0].name].numpy(), run.grid[axes[1].name].numpy()
-        inside = _in_box((v1, v2), box)
-        for i, j in np.ndindex(*v1.shape):
+        cells = args.cells ** len(axes)
+        log.info("%s: %d cells x %d episodes in %.1f s", run.label, cells, episodes, timings[-1]["seconds"])
+        columns = tuple(run.grid[a.name].numpy() for a in axes)
+        inside = _in_box(columns, box)
+        for cell in np.ndindex(*columns[0].shape):  # the CSV's rows: one per cell of the one or two axes
             rows.append(
-                [run.env_cfg.get("name"), run.agent, run.seed, f"{v1[i, j]:.6g}", f"{v2[i, j]:.6g}",
-                 f"{float(run.grid['return_mean'][i, j]):.6g}", f"{float(run.grid['return_std'][i, j]):.6g}",
-                 episodes, bool(inside[i, j]), str(run.path), source]
+                [run.env_cfg.get("name"), run.agent, run.seed, *(f"{c[cell]:.6g}" for c in columns),
+                 f"{float(run.grid['return_mean'][cell]):.6g}", f"{float(run.grid['return_std'][cell]):.6g}",
+                 episodes, bool(inside[cell]), str(run.path), source]
             )  # fmt: skip
-    header = ["env", "agent", "seed", axes[0].name, axes[1].name, *COLUMNS_AFTER_AXES, "run", "params_source"]
+    header = ["env", "agent", "seed", *(a.name for a in axes), *COLUMNS_AFTER_AXES, "run", "params_source"]
     settings = {
         "cells": args.cells,
         "episodes_per_cell": episodes,
@@ -301,5 +358,5 @@ def main(argv: list[str] | None = None) -> int:
             (scratch / "evaluation.json").write_text(json.dumps(settings, indent=2))
     except OSError as err:
         fail(f"cannot write {err.filename or args.out}: {os_error(err)}")
-    log.info("wrote %s (%d runs x %d cells)", args.out / "generalization.csv", len(runs), args.cells**2)
+    log.info("wrote %s (%d runs x %d cells)", args.out / "generalization.csv", len(runs), args.cells ** len(axes))
     return 0

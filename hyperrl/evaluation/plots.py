@@ -1,4 +1,4 @@
-"""Figures that need envs and policies: the paper's systems figures, controlled rollouts, generalization maps.
+"""Figures that need envs and policies: the systems figures, controlled rollouts, generalization maps and curves.
 
 Each figure comes from one function here; the notebooks and ``python -m hyperrl.evaluate`` call them.
 Functions that roll out policies return the data as well as the figure, so a user can plot it their way.
@@ -34,6 +34,7 @@ __all__ = [
     "cost_curves_figure",
     "generalization_map",
     "map_grid_figure",
+    "generalization_curve_figure",
     "ks_rollout_figures",
     "gyre_rollout_figures",
 ]
@@ -299,6 +300,57 @@ def map_grid_figure(
         box = (training_boxes or {}).get(title)
         im = generalization_map(ax, values, axis_1, axis_2, box, title, cmap, limits)
     fig.colorbar(im, ax=axes, label=label)
+    if suptitle:
+        fig.suptitle(suptitle, fontsize=9)
+    return fig
+
+
+def _shade_training_range(ax, training_range: tuple[float, float] | None) -> None:
+    if training_range is None:
+        return
+    low, high = training_range
+    if high > low:
+        ax.axvspan(low, high, color="red", alpha=0.08, lw=0, label="training range")
+    else:  # a fixed value: a line
+        ax.axvline(low, color="red", alpha=0.5, ls="--", label="training value")
+
+
+def generalization_curve_figure(
+    curves: Mapping[str, np.ndarray],
+    axis: tuple[str, np.ndarray],
+    training_range: tuple[float, float] | None = None,
+    differences: Mapping[str, np.ndarray] | None = None,
+    suptitle: str = "",
+) -> Figure:
+    """The return against one parameter: per entry of ``curves`` (``(seeds, n)``: each seed's curve) the mean over
+    its seeds, each seed thin, the training range shaded; with ``differences`` (``{title: (n,)}``), a second panel.
+
+    Example:
+        >>> values = np.array([0.25, 1.0, 2.75])
+        >>> fig = generalization_curve_figure({"td3 (2 seeds)": np.zeros((2, 3))}, ("m", values), (0.5, 2.0))
+        >>> len(fig.axes), fig.axes[0].get_xlabel()
+        (1, 'm')
+        >>> plt.close(fig)
+    """
+    name, values = axis
+    panels = 2 if differences else 1
+    fig, axes = plt.subplots(1, panels, figsize=(5.6 * panels, 3.8), squeeze=False, constrained_layout=True)
+    ax = axes[0, 0]
+    for k, (label, runs) in enumerate(curves.items()):
+        runs = np.atleast_2d(runs)
+        ax.plot(values, runs.T, color=f"C{k % 10}", lw=0.7, alpha=0.35)  # one thin line per seed
+        ax.plot(values, runs.mean(0), color=f"C{k % 10}", lw=1.8, marker="o", ms=3, label=label)
+    _shade_training_range(ax, training_range)
+    ax.set(xlabel=name, ylabel="return", title="mean over seeds (thin: each seed)")
+    ax.legend(fontsize=7)
+    if differences:
+        ax = axes[0, 1]
+        for label, diff in differences.items():
+            ax.plot(values, diff, lw=1.5, marker="o", ms=3, label=label)
+        ax.axhline(0.0, color="k", lw=0.8)
+        _shade_training_range(ax, training_range)
+        ax.set(xlabel=name, ylabel="return difference", title="differences of the means (above 0: the first better)")
+        ax.legend(fontsize=7)
     if suptitle:
         fig.suptitle(suptitle, fontsize=9)
     return fig

@@ -1,7 +1,9 @@
 """Turn run folders into the paper's tables (1–4) with interval estimates, and the learning-curve figures.
 
 The command line of the report, ``python -m hyperrl.report ROOT... --out FOLDER``; bad input ends in one
-``error: ...`` line and exit code 2 before any work (:mod:`hyperrl.common.cli`).
+``error: ...`` line and exit code 2 before any work (:mod:`hyperrl.common.cli`): so do a missing ``rliable``
+(the ``report`` extra, ``pip install -e '.[report]'``) and a FOLDER that holds outputs of another command or of
+other inputs, unless ``--overwrite`` (:mod:`hyperrl.common.outputs`).
 """
 
 from __future__ import annotations
@@ -14,9 +16,10 @@ from pathlib import Path
 import yaml
 from omegaconf.errors import OmegaConfBaseException
 
-from hyperrl.common.cli import OneLineArgumentParser, check_output_folder
+from hyperrl.common.cli import OneLineArgumentParser, add_overwrite_option
 from hyperrl.common.errors import ConfigError, fail
 from hyperrl.common.files import staged_outputs, write_csv
+from hyperrl.common.outputs import Outputs, check_outputs, input_path
 from hyperrl.report.figures import plot_curves
 from hyperrl.report.markdown import format_comparisons, format_markdown
 from hyperrl.report.runs import load_runs, select_runs
@@ -24,6 +27,9 @@ from hyperrl.report.statistics import DEFAULT_REPS, DEFAULT_SEED
 from hyperrl.report.tables import COLUMNS, COMPARISON_COLUMNS, EXTRA_COLUMNS, comparison_table, results_table
 
 __all__ = ["main"]
+
+OUTPUTS = Outputs("python -m hyperrl.report", ("results.md", "results.csv", "comparisons.csv", "curves_*.png"))
+INSTALL_REPORT = "the report needs rliable: pip install -e '.[report]'"
 
 
 def _int_at_least(low: int) -> Callable[[str], int]:
@@ -40,10 +46,24 @@ def _int_at_least(low: int) -> Callable[[str], int]:
     return parse
 
 
-def _check_out(out: Path) -> None:
-    """Fail before any work if ``out`` cannot become the output folder."""
+def _check_rliable() -> None:
+    """Fail before any work without rliable (and what it imports: arch, pandas), which the intervals need."""
     try:
-        check_output_folder(out)
+        import rliable.library  # noqa: F401  (the import the statistics make, lazily, in the middle of the work)
+        import rliable.metrics  # noqa: F401
+    except ImportError:
+        fail(INSTALL_REPORT)
+
+
+def _check_out(args) -> None:
+    """Fail before any work if ``--out`` cannot become the output folder, or holds outputs it must not replace."""
+    out = Path(args.out)
+    inputs = {
+        "roots": [input_path(root, out) for root in args.roots],
+        **{key: getattr(args, key) for key in ("smooth", "include_unfinished", "reps", "seed")},
+    }
+    try:
+        check_outputs(out, OUTPUTS, inputs, args.overwrite)
     except ConfigError as err:
         fail(f"report: {err}")
 
@@ -68,11 +88,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--reps", type=_int_at_least(1), default=DEFAULT_REPS, help="bootstrap resamples of the intervals"
     )
     parser.add_argument("--seed", type=_int_at_least(0), default=DEFAULT_SEED, help="seed of the bootstrap")
+    add_overwrite_option(parser)
     args = parser.parse_args(argv)
+    _check_rliable()
     for root in args.roots:
         if not Path(root).is_dir():
             fail(f"report: {root} is not a folder" if Path(root).exists() else f"report: no such folder {root}")
-    _check_out(Path(args.out))
+    _check_out(args)
     try:
         all_runs = load_runs(args.roots)
     except (OSError, ValueError, KeyError, AttributeError, OmegaConfBaseException, yaml.YAMLError) as err:

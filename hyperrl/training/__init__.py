@@ -3,6 +3,7 @@
 - :mod:`~hyperrl.training.train`: every check, the resume decision, then the agent family's loop;
 - :mod:`~hyperrl.training.replay_loop`: the paper's Algorithm 2 (TD3, SAC) on TorchRL's collector and buffer;
 - :mod:`~hyperrl.training.physics_loop`: SHAC's windows through the differentiable physics;
+- :mod:`~hyperrl.training.imitation_loop`: DAgger's imitation of the system's MPC;
 - :mod:`~hyperrl.training.run`: what both loops share (the run folder's files, loggers, checkpoint, evaluations);
 - :mod:`~hyperrl.training.protocol`, :mod:`~hyperrl.training.config_schema`: the run's contract and its schemas;
 - :mod:`~hyperrl.training.persistence`, :mod:`~hyperrl.training.lock`: checkpoints, metrics, one writer per folder;

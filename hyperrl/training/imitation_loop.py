@@ -71,9 +71,11 @@ class MPCTeacher:
     The planner (:func:`hyperrl.control.planners.plan`) through the system's planning model, with the system's
     MPC settings (``teacher_horizon``, ``teacher_iterations`` override them) and a re-planning at every step,
     since every visited state needs its label. Each plan is warm-started from the row's previous plan shifted
-    by one step, as :func:`hyperrl.control.mpc` does, and its horizon is cut at the episode's end: steps past
-    ``max_steps`` earn nothing in the planner's return, so that only drops samples that cannot matter (under
-    ``protocol=smoke``, 12 steps instead of the gyre's 150). ``cpu_seconds`` and ``labels`` count the cost.
+    by one step, as :func:`hyperrl.control.mpc` does, and its horizon is cut at the episode's end: no return
+    depends on the actions past ``max_steps`` (the planner counts no reward there), so the cut only saves their
+    samples, 138 of the gyre's 150 steps under ``protocol=smoke`` (the sampler's draws follow the plan's length,
+    so the labels are the same planner's, not bit for bit ``mpc``'s). ``cpu_seconds`` and ``labels`` count the
+    cost: this process's CPU time inside the planner, and the states labelled.
 
     Example:
         >>> import torch
@@ -84,8 +86,10 @@ class MPCTeacher:
         >>> teacher = MPCTeacher.for_env(env, AGENTS["dagger"], torch.Generator().manual_seed(0))
         >>> plans = teacher.first_plans(env)
         >>> action, plans = teacher.label(env.state, 0, plans, td["params"], torch.tensor([True, False]))
-        >>> action.shape, action[1].tolist(), plans.shape, teacher.labels
-        (torch.Size([2, 2]), [0.0, 0.0], torch.Size([2, 6, 2]), 1)
+        >>> action.shape, action[1].tolist(), teacher.labels  # the second row's episode is over: not planned
+        (torch.Size([2, 2]), [0.0, 0.0], 1)
+        >>> plans.shape  # the next step's warm starts: shifted, cut to the 5 steps left
+        torch.Size([2, 5, 2])
     """
 
     model: PlanningModel

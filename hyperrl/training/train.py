@@ -3,8 +3,9 @@
 Read :func:`train` top to bottom: :func:`prepare_run` (every check that needs no env, and :func:`decide_resume`),
 :func:`build_envs_and_agent`, :func:`open_checkpoint`, then the loop of the agent's family under the run folder's
 lock: the replay-buffer loop of the paper's Algorithm 2 for TD3 and SAC agents
-(:func:`~hyperrl.training.replay_loop.train_from_replay`), or SHAC's windows through the physics
-(:func:`~hyperrl.training.physics_loop.train_through_physics`). A checkpoint between iterations holds everything
+(:func:`~hyperrl.training.replay_loop.train_from_replay`), SHAC's windows through the physics
+(:func:`~hyperrl.training.physics_loop.train_through_physics`), or DAgger's imitation of the system's MPC
+(:func:`~hyperrl.training.imitation_loop.train_by_imitation`). A checkpoint between iterations holds everything
 needed to continue exactly: a resumed run on CPU reproduces the uninterrupted one row for row.
 """
 
@@ -125,6 +126,11 @@ def system_window(config: Mapping[str, Any], agent_name: str, agent_cfg: Mapping
     (``config.yaml``, the checkpoint, ``actor.pt``): a run's files say which window it used, a run recorded with
     the number (the SHAC study's) is the run that ``window: null`` now describes, and a run keeps its window if
     its system's default changes. Input this cannot read is left to :func:`build_envs_and_agent` to report.
+
+    Example:
+        >>> ks = {"env": {"system": "ks"}}
+        >>> system_window(ks, "shac", {}), system_window(ks, "shac", {"window": 8}), system_window(ks, "td3", {})
+        (128, None, None)
     """
     try:
         agent = AgentConfig.from_mapping(AGENTS[agent_name], agent_cfg)
@@ -220,6 +226,7 @@ def build_envs_and_agent(run: TrainingRun) -> tuple[ParametricEnv, ParametricEnv
 
     Seeds torch first: the agent's initial weights follow from the run's seed. A SHAC agent rolls its own
     ``rollout_envs`` episodes through the physics, on the true mu, and needs the system's transition.
+    A DAgger agent needs it too (its MPC teacher plans through it), and learns on the true mu as well.
     """
     protocol = run.protocol
     torch.manual_seed(run.seed)
