@@ -106,7 +106,8 @@ def test_the_regression_loss_decreases_on_a_fixed_buffer(name):
 
 # ---------------------------------------------------------------------------- runs
 @pytest.mark.parametrize(("agent", "env"), [("dagger", "gyre_param"), ("hyperl_dagger", "gyre_param"),
-                                            ("dagger", "ks_param"), ("hyperl_dagger", "ks_param")])  # fmt: skip
+                                            pytest.param("dagger", "ks_param", marks=pytest.mark.slow),
+                                            ("hyperl_dagger", "ks_param")])  # fmt: skip
 def test_a_smoke_run_writes_every_file_and_its_policy_evaluates_unchanged(tmp_path, agent, env):
     summary = train(make_cfg(f"env={env}", f"agent={agent}"), tmp_path)
     assert {p.name for p in tmp_path.iterdir()} >= RUN_FILES
@@ -123,7 +124,9 @@ def test_a_smoke_run_writes_every_file_and_its_policy_evaluates_unchanged(tmp_pa
     assert evaluate_run(tmp_path)["return_mean"] == pytest.approx(summary["final_eval_return"], rel=1e-5)
 
 
-@pytest.mark.parametrize(("agent", "env"), [("dagger", "gyre_param"), ("hyperl_dagger", "ks_param")])
+@pytest.mark.parametrize(
+    ("agent", "env"), [("dagger", "gyre_param"), pytest.param("hyperl_dagger", "ks_param", marks=pytest.mark.slow)]
+)
 def test_a_run_interrupted_mid_collection_resumes_to_the_same_run(tmp_path, monkeypatch, agent, env):
     longer = "protocol.total_episodes=8"  # 4 iterations of 2 episodes
     cfg = make_cfg(f"env={env}", f"agent={agent}", longer)

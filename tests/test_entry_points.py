@@ -69,7 +69,12 @@ def test_python_m_hyperrl_train_runs_a_multirun_with_a_users_config_dir(tmp_path
     assert [json.loads(p.read_text())["seed"] for p in summaries] == [0, 1]
 
 
-@pytest.mark.parametrize("entry", ["script", "module", "train.py"])
+SLOW = pytest.mark.slow
+
+
+@pytest.mark.parametrize(  # the same main behind each: one in the default suite
+    "entry", [pytest.param("script", marks=SLOW), "module", pytest.param("train.py", marks=SLOW)]
+)
 def test_each_entry_point_gives_bad_input_one_line_before_any_work(tmp_path, entry):
     project, conf = user_folder(tmp_path)
     if entry == "script" and SCRIPT is None:

@@ -96,7 +96,7 @@ def test_control_plans_for_it_through_its_transition(trained, tmp_path):
 def _preflight_error(*overrides: str) -> str:
     sys.path.insert(0, str(ROOT))
     from hyperrl.common.errors import ConfigError
-    from train import preflight
+    from hyperrl.training.preflight import preflight
 
     with pytest.raises(ConfigError) as err:
         preflight(["--config-dir", str(HERE / "conf"), "env=reaction_diffusion", "agent=hyperl", *QUIET, *overrides])
