@@ -53,9 +53,8 @@ from tensordict.nn import TensorDictModule
 
 from hyperrl.common.cli import OneLineArgumentParser, add_overwrite_option
 from hyperrl.common.errors import ConfigError, fail
-from hyperrl.common.files import record_outputs
 from hyperrl.common.machine import machine_record
-from hyperrl.common.outputs import Outputs, check_outputs
+from hyperrl.common.outputs import Outputs, check_outputs, record_outputs
 from hyperrl.envs import make_env
 from hyperrl.envs.base import ParametricEnv
 from hyperrl.envs.gymnasium_env import GYM_IDS, register_gymnasium_envs

@@ -16,8 +16,7 @@ from smoke_config import ROOT
 from test_bad_input import one_error_line, snapshot
 
 from hyperrl.common.errors import ConfigError
-from hyperrl.common.files import MANIFEST_FILE, record_outputs, staged_outputs
-from hyperrl.common.outputs import Outputs, check_outputs
+from hyperrl.common.outputs import MANIFEST_FILE, Outputs, check_outputs, record_outputs, staged_outputs
 
 RUNS = ROOT / "docs/results/cpu-quick/runs/gyre_param"
 RUN_A, RUN_B = str(RUNS / "td3/seed0"), str(RUNS / "td3_nomu/seed0")

@@ -50,8 +50,12 @@ from reaction_diffusion import ReactionDiffusionEnv  # noqa: E402
 from hyperrl.agents.policy import load_policy  # noqa: E402
 from hyperrl.common.cli import OneLineArgumentParser, add_overwrite_option  # noqa: E402
 from hyperrl.common.errors import ConfigError, fail  # noqa: E402
-from hyperrl.common.files import record_outputs, save_figure, write_csv  # noqa: E402
-from hyperrl.common.outputs import Outputs, check_outputs  # noqa: E402
+from hyperrl.common.files import save_figure, write_csv  # noqa: E402
+from hyperrl.common.outputs import (  # noqa: E402
+    Outputs,
+    check_outputs,
+    record_outputs,  # noqa: E402
+)
 from hyperrl.common.run_folder import find_runs, run_inputs  # noqa: E402
 from hyperrl.control import mpc, mpc_settings  # noqa: E402
 from hyperrl.envs import make_env, resolve_system  # noqa: E402

@@ -1,7 +1,7 @@
 """What wrote an output folder: no command replaces another command's outputs, or its own of other inputs, unasked.
 
 Every command line that writes a folder of outputs (``--out``) calls :func:`check_outputs` right after parsing
-its arguments, before any work, and writes through :func:`~hyperrl.common.files.staged_outputs`, which then
+its arguments, before any work, and writes through :func:`~hyperrl.common.outputs.staged_outputs`, which then
 records in the folder's manifest, :data:`~hyperrl.common.files.MANIFEST_FILE`, the command, its inputs (the RUN
 arguments, relative to the folder, and the arguments that change its outputs) and the files it wrote. The rules:
 
@@ -26,16 +26,28 @@ from __future__ import annotations
 import fnmatch
 import json
 import os
-from collections.abc import Iterable, Mapping
+import shutil
+import tempfile
+from collections.abc import Iterable, Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Any
 
 from hyperrl.common.cli import check_output_folder
 from hyperrl.common.errors import ConfigError
-from hyperrl.common.files import MANIFEST_FILE, MANIFEST_FORMAT, claim_folder
+from hyperrl.common.files import write_atomically
 
-__all__ = ["OutputClaim", "Outputs", "check_outputs", "input_path"]
+__all__ = [
+    "MANIFEST_FILE",
+    "OutputClaim",
+    "Outputs",
+    "check_outputs",
+    "claim_folder",
+    "input_path",
+    "record_outputs",
+    "staged_outputs",
+]
 
 SHOWN = 3  # files named in a refusal, then "and N more"
 
@@ -156,11 +168,11 @@ def _read_manifest(out: Path) -> dict[str, Any] | None:
 def check_outputs(out: str | Path, outputs: Outputs, inputs: Mapping[str, Any], overwrite: bool = False) -> OutputClaim:
     """Raise :class:`ConfigError` now, before any work, if writing ``outputs`` into ``out`` would replace outputs
     unasked (the rules of the module's doc); else the claim that the folder's next
-    :func:`~hyperrl.common.files.staged_outputs` records.
+    :func:`~hyperrl.common.outputs.staged_outputs` records.
 
     Example:
         >>> import tempfile
-        >>> from hyperrl.common.files import staged_outputs
+        >>> from hyperrl.common.outputs import staged_outputs
         >>> out = Path(tempfile.mkdtemp()) / "maps"
         >>> maps = Outputs("python -m hyperrl.evaluate", ("generalization.csv",))
         >>> _ = check_outputs(out, maps, {"runs": ["../runs/a"]})
@@ -210,3 +222,100 @@ def check_outputs(out: str | Path, outputs: Outputs, inputs: Mapping[str, Any], 
     claim = OutputClaim(out, outputs, inputs, kept, replaces)
     claim_folder(claim)
     return claim
+
+
+@contextmanager
+def staged_outputs(out: Path, claim: OutputClaim | None = None) -> Iterator[Path]:
+    """A scratch folder beside ``out`` to write a command's outputs into; they move into ``out`` when the block ends.
+
+    All or nothing: if the block fails, ``out`` is left as it was and the scratch folder is removed; an ``OSError``
+    of a file in the scratch folder is raised again naming the file of ``out`` it was to become (the one the user
+    knows). Every command line that writes a folder of outputs (``--out``) writes through it. Once the files are
+    in, the folder's manifest records them under ``claim``, by default the folder's last
+    :func:`check_outputs` (and the earlier outputs it replaces go); without either, no
+    manifest is written.
+
+    Example:
+        >>> import tempfile
+        >>> out = Path(tempfile.mkdtemp()) / "maps"
+        >>> with staged_outputs(out) as scratch:
+        ...     _ = (scratch / "a.csv").write_text("x")
+        >>> sorted(p.name for p in out.iterdir()), sorted(p.name for p in out.parent.iterdir())
+        (['a.csv'], ['maps'])
+    """
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    scratch = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
+    try:
+        yield scratch
+        record_outputs(out, _move_into(scratch, out), claim)
+    except OSError as err:
+        if err.filename is None or not Path(err.filename).is_relative_to(scratch):
+            raise
+        raise OSError(err.errno, err.strerror, str(out / Path(err.filename).relative_to(scratch))) from None
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _move_into(source: Path, target: Path, prefix: str = "") -> list[str]:
+    """Move the files of ``source`` into ``target``; their paths relative to ``target``."""
+    target.mkdir(parents=True, exist_ok=True)
+    moved = []
+    for item in sorted(source.iterdir()):
+        if item.is_dir():
+            moved += _move_into(item, target / item.name, f"{prefix}{item.name}/")
+        else:
+            os.replace(item, target / item.name)
+            moved.append(prefix + item.name)
+    return moved
+
+
+# ---------------------------------------------------------------------------- the manifest of an output folder
+#: The manifest of an output folder . Hidden, so that a folder's listing, its globs
+#: (``*.csv``) and the files a study commits show the command's outputs alone; every refusal names it.
+MANIFEST_FILE = ".hyperrl-outputs.json"
+MANIFEST_FORMAT = 1
+# The claims checked and not yet recorded, by folder: staged_outputs(out) records the one of its folder, so that a
+# writer that knows nothing of manifests (control's write_outputs) still leaves one.
+_CLAIMS: dict[str, OutputClaim] = {}
+
+
+def _remove(out: Path, name: str) -> None:
+    """Remove the earlier output ``name`` of ``out``, and the folders it leaves empty; nothing outside ``out``."""
+    relative = PurePosixPath(name)
+    if relative.is_absolute() or ".." in relative.parts:  # a manifest edited by hand names only its own folder
+        return
+    path = out.joinpath(*relative.parts)
+    if path.is_file() or path.is_symlink():
+        path.unlink()
+    parent = path.parent
+    while parent != out and parent.is_dir() and not any(parent.iterdir()):
+        parent.rmdir()
+        parent = parent.parent
+
+
+def claim_folder(claim: OutputClaim) -> None:
+    """Keep ``claim`` (:func:`check_outputs`'s) for its folder's next :func:`record_outputs`."""
+    _CLAIMS[str(Path(claim.out).resolve())] = claim
+
+
+def record_outputs(out: str | Path, written: Iterable[str] = (), claim: OutputClaim | None = None) -> None:
+    """Record ``written`` (relative paths) in ``out``'s manifest, :data:`MANIFEST_FILE`, under ``claim`` (default:
+    the folder's last :func:`check_outputs`), after removing the earlier outputs it
+    replaces; nothing without a claim.
+
+    :func:`staged_outputs` calls it once the new files are in; a command that writes into ``out`` directly
+    (appending rows) calls it itself.
+    """
+    out = Path(out)
+    registered = _CLAIMS.pop(str(out.resolve()), None)
+    claim = claim or registered
+    if claim is None:
+        return
+    names = set(written) | {name for name in claim.outputs.in_place if (out / name).is_file()}
+    for name in sorted(set(claim.replaces) - names):
+        _remove(out, name)
+    parts = {**claim.kept, claim.outputs.part: {"inputs": claim.inputs, "files": sorted(names)}}
+    manifest = {"format": MANIFEST_FORMAT, "command": claim.outputs.command, "parts": parts}
+    out.mkdir(parents=True, exist_ok=True)
+    write_atomically(out / MANIFEST_FILE, (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode())

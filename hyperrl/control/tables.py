@@ -32,7 +32,8 @@ from typing import Any
 
 import torch
 
-from hyperrl.common.files import staged_outputs, write_csv
+from hyperrl.common.files import write_csv
+from hyperrl.common.outputs import staged_outputs
 from hyperrl.control.gap import MethodResult
 from hyperrl.envs import ParametricEnv
 

@@ -34,8 +34,11 @@ from tqdm.auto import tqdm  # noqa: E402
 from hyperrl.agents.policy import load_policy  # noqa: E402
 from hyperrl.common.cli import OneLineArgumentParser, add_overwrite_option  # noqa: E402
 from hyperrl.common.errors import ConfigError, fail  # noqa: E402
-from hyperrl.common.files import staged_outputs, write_csv  # noqa: E402
-from hyperrl.common.outputs import input_path  # noqa: E402
+from hyperrl.common.files import write_csv  # noqa: E402
+from hyperrl.common.outputs import (
+    input_path,  # noqa: E402
+    staged_outputs,  # noqa: E402
+)
 from hyperrl.common.run_folder import agent_label, find_runs, run_inputs  # noqa: E402
 from hyperrl.envs import make_env  # noqa: E402
 from hyperrl.envs.factory import resolve_system, system_label  # noqa: E402

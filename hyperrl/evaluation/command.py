@@ -44,8 +44,13 @@ from hyperrl.agents.policy import load_policy  # noqa: E402
 from hyperrl.common.checks import check_seed  # noqa: E402
 from hyperrl.common.cli import OneLineArgumentParser, add_overwrite_option  # noqa: E402
 from hyperrl.common.errors import ConfigError, fail, os_error  # noqa: E402
-from hyperrl.common.files import save_figure, staged_outputs, write_csv  # noqa: E402
-from hyperrl.common.outputs import Outputs, check_outputs, input_path  # noqa: E402
+from hyperrl.common.files import save_figure, write_csv  # noqa: E402
+from hyperrl.common.outputs import (  # noqa: E402
+    Outputs,
+    check_outputs,
+    input_path,
+    staged_outputs,  # noqa: E402
+)
 from hyperrl.common.run_folder import CONFIG_FILE, REFERENCE_AGENT, find_runs, run_inputs  # noqa: E402
 from hyperrl.envs import make_env, resolve_system  # noqa: E402
 from hyperrl.envs.factory import env_keywords, import_object  # noqa: E402

@@ -18,8 +18,8 @@ from omegaconf.errors import OmegaConfBaseException
 
 from hyperrl.common.cli import OneLineArgumentParser, add_overwrite_option
 from hyperrl.common.errors import ConfigError, fail
-from hyperrl.common.files import staged_outputs, write_csv
-from hyperrl.common.outputs import Outputs, check_outputs, input_path
+from hyperrl.common.files import write_csv
+from hyperrl.common.outputs import Outputs, check_outputs, input_path, staged_outputs
 from hyperrl.report.figures import plot_curves
 from hyperrl.report.markdown import format_comparisons, format_markdown
 from hyperrl.report.runs import load_runs, select_runs
@@ -124,7 +124,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _write_report(out: Path, runs, table, comparisons, markdown: str, smooth: int) -> list[Path]:
-    """Every file of the report, or none (:func:`~hyperrl.common.files.staged_outputs`); the paths written."""
+    """Every file of the report, or none (:func:`~hyperrl.common.outputs.staged_outputs`); the paths written."""
     with staged_outputs(out) as scratch:
         (scratch / "results.md").write_text(markdown + "\n")
         write_csv(scratch / "results.csv", COLUMNS + EXTRA_COLUMNS, table)
