@@ -1,7 +1,7 @@
 # @package _global_
 # The gymnasium study (docs/results/cpu-quick/gym/): contextual-RL tasks built by system: gym, quick protocol.
 #   python train.py +study=gym -m                                   # pendulum_param: 5 agents x 5 seeds
-#   python train.py +study=gym_cheetah -m                          # cheetah_param: 3 agents x 3 seeds
+#   python train.py +study=gym_cheetah -m                          # cheetah_param: 4 agents x 5 seeds
 # Seeds vary slowest, so an interrupted study has every agent at the same number of seeds.
 # Re-running skips finished runs (summary.json) and resumes interrupted ones (checkpoint.pt).
 defaults:
