@@ -57,7 +57,7 @@ from hyperrl.common.machine import machine_record
 from hyperrl.common.outputs import Outputs, check_outputs, record_outputs
 from hyperrl.envs import make_env
 from hyperrl.envs.base import ParametricEnv
-from hyperrl.envs.gymnasium_env import GYM_IDS, register_gymnasium_envs
+from hyperrl.envs.gymnasium_env import GYM_IDS, HypeRLGymEnv, register_gymnasium_envs
 from hyperrl.evaluation.rollouts import eval_seed, evaluate
 from hyperrl.training.loggers import ProgressBar
 from hyperrl.training.protocol import Protocol
@@ -116,9 +116,23 @@ def agent_config(algo: str) -> dict[str, Any]:
     return OmegaConf.to_container(OmegaConf.load(CONF / "agent" / f"{algo}.yaml"))  # type: ignore[return-value]
 
 
-def quick_protocol(total_episodes: int | None = None, max_steps: int | None = None) -> Protocol:
-    """``conf/protocol/quick.yaml``'s protocol, with another length or episode length where given."""
+def study_protocol(study: str | None) -> dict[str, Any]:
+    """The ``protocol:`` keys of ``conf/study/<study>.yaml`` (the study's budget), none without a study."""
+    if study is None:
+        return {}
+    path = CONF / "study" / f"{study}.yaml"
+    if not path.is_file():
+        known = sorted(p.stem for p in (CONF / "study").glob("*.yaml"))
+        raise ConfigError(f"--study {study}: no conf/study/{study}.yaml; choose one of {', '.join(known)}")
+    return dict(OmegaConf.to_container(OmegaConf.load(path)).get("protocol") or {})
+
+
+def quick_protocol(
+    total_episodes: int | None = None, max_steps: int | None = None, study: str | None = None
+) -> Protocol:
+    """``conf/protocol/quick.yaml``'s protocol under ``study``'s keys, with another length where given."""
     protocol = dict(OmegaConf.to_container(OmegaConf.load(CONF / "protocol" / f"{PROTOCOL}.yaml"))["protocol"])
+    protocol.update(study_protocol(study))
     if total_episodes is not None:
         protocol["total_episodes"] = total_episodes
     if max_steps is not None:
@@ -324,14 +338,22 @@ def model_label(algo: str, model: Any) -> str:
 
 
 def make_vec_env(env_name: str, env_cfg: dict[str, Any], n_envs: int, steps: int) -> Any:
+    """``n_envs`` gymnasium envs of ``conf/env/<env_name>.yaml``: its registered id, or any other config's system.
+
+    A ``system: gym`` config (``cheetah_param``) is its gymnasium env behind :class:`HypeRLGymEnv`, so SB3's
+    episodes draw mu as the trainer's do and see ``z = [observation, params]``.
+    """
     import gymnasium as gym
     from stable_baselines3.common.vec_env import DummyVecEnv
 
+    kwargs = gym_env_kwargs(env_cfg, steps)
+    if env_name not in ENV_IDS:
+        system = env_cfg["system"]
+        return DummyVecEnv([lambda: HypeRLGymEnv(system, **kwargs) for _ in range(n_envs)])
     register_gymnasium_envs()
     env_id = ENV_IDS[env_name]
     if GYM_IDS[env_id][0] != env_cfg["system"]:
         raise ValueError(f"{env_id} is the {GYM_IDS[env_id][0]} system, conf/env/{env_name}.yaml {env_cfg['system']}")
-    kwargs = gym_env_kwargs(env_cfg, steps)
     return DummyVecEnv([lambda: gym.make(env_id, **kwargs) for _ in range(n_envs)])
 
 
@@ -463,7 +485,8 @@ def _positive(text: str) -> int:
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     default_episodes = quick_protocol().total_episodes
     parser = OneLineArgumentParser(prog="sb3_peer.py", description=__doc__.splitlines()[0])
-    parser.add_argument("--env", default="gyre_param", choices=sorted(ENV_IDS), help="conf/env name")
+    envs = sorted(p.stem for p in (CONF / "env").glob("*.yaml"))
+    parser.add_argument("--env", default="gyre_param", choices=envs, help="conf/env name")
     parser.add_argument("--algo", default="td3", choices=ALGOS)
     parser.add_argument(
         "--setting", default="project", choices=SETTINGS, help="project: 256-256, lr 3e-4; sb3: SB3's own defaults"
@@ -471,8 +494,13 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--seeds", type=_seed, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--out", type=Path, required=True, help=f"folder of {CSV_NAME}")
     parser.add_argument(
-        "--total-episodes", type=_positive, default=default_episodes,
-        help=f"training episodes, warm-up included (default: the {PROTOCOL} protocol's {default_episodes})",
+        "--study", default=None,
+        help="conf/study name whose protocol keys set the budget (gym_cheetah: 100 episodes, 250 updates each)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--total-episodes", type=_positive, default=None,
+        help=f"training episodes, warm-up included (default: the {PROTOCOL} protocol's {default_episodes}, or the "
+        "study's)",
     )  # fmt: skip
     parser.add_argument(
         "--max-steps", type=_positive, default=None, help="shorter episodes than the env's (smoke tests only)"
@@ -495,7 +523,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         import rliable  # noqa: F401
     except ImportError:
         fail("the table's IQM needs rliable: pip install -e '.[report]'")
-    protocol = quick_protocol(args.total_episodes, args.max_steps)
+    try:
+        protocol = quick_protocol(args.total_episodes, args.max_steps, args.study)
+    except ConfigError as err:
+        fail(str(err))
     steps = protocol.episode_steps(env_config(args.env)["max_steps"])
     try:
         protocol.validate(episode_steps=steps, policy_delay=agent_config(args.algo).get("policy_delay"))
@@ -532,7 +563,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
         rows.append(row)
     record_outputs(args.out)
-    print(f"\n{args.env} (protocol {PROTOCOL}, {protocol.total_episodes} training episodes), {csv_path}:\n")
+    budget = f"protocol {PROTOCOL}" + (f" under study {args.study}" if args.study else "")
+    print(f"\n{args.env} ({budget}, {protocol.total_episodes} training episodes), {csv_path}:\n")
     print(TABLE_HEADER)
     print(table_row(rows))
     return 0

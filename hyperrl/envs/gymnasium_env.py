@@ -13,12 +13,9 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from hyperrl.envs.gyre import GyreEnv
-from hyperrl.envs.ks import KSEnv
+from hyperrl.envs.factory import resolve_system
 
 __all__ = ["HypeRLGymEnv", "register_gymnasium_envs", "GYM_IDS"]
-
-_ENVS = {"ks": KSEnv, "gyre": GyreEnv}
 
 GYM_IDS: dict[str, tuple[str, dict[str, Any]]] = {
     "hyperrl/KuramotoSivashinsky-v0": ("ks", {"nu_range": (0.0, 0.0)}),
@@ -34,6 +31,10 @@ GYM_IDS: dict[str, tuple[str, dict[str, Any]]] = {
 class HypeRLGymEnv(gym.Env):
     """A single (unbatched) HypeRL system behind the gymnasium API.
 
+    ``system`` is what a config's ``system`` key takes (``"gyre"``, ``"ks"``, ``"gym"``, a plug-in's import
+    path), ``env_kwargs`` the config's other keys: a ``system: gym`` config (``conf/env/cheetah_param.yaml``)
+    gives its gymnasium env with mu drawn per episode and ``z`` as the observation.
+
     Example:
         >>> import gymnasium as gym
         >>> import hyperrl  # registers the ids
@@ -46,10 +47,8 @@ class HypeRLGymEnv(gym.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, system: str = "gyre", **env_kwargs: Any) -> None:
-        if system not in _ENVS:
-            raise ValueError(f"HypeRLGymEnv: unknown system {system!r}; choose one of {sorted(_ENVS)}")
         env_kwargs.setdefault("device", "cpu")
-        self.env = _ENVS[system](batch_size=[], **env_kwargs)
+        self.env = resolve_system(system)(batch_size=[], **env_kwargs)
         dim = self.env.obs_dim + self.env.params_dim
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(self.env.action_dim,), dtype=np.float32)
