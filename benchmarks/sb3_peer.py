@@ -282,6 +282,7 @@ def setting_for(algo: str, setting: str, agent_cfg: dict[str, Any]) -> Setting:
 def build_model(algo: str, vec_env: Any, seed: int, protocol: Protocol, steps: int, setting: Setting) -> Any:
     """The SB3 model at the project's budget; its networks and learning rate as ``setting`` says."""
     from stable_baselines3 import SAC, TD3
+    from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.noise import NormalActionNoise
 
     cfg = agent_config(algo)
@@ -327,6 +328,8 @@ def build_model(algo: str, vec_env: Any, seed: int, protocol: Protocol, steps: i
         )
     # SB3 seeds env i with seed + i, so seed s's env 1 would replay seed s + 1's env 0; disjoint streams instead.
     vec_env.seed(seed * protocol.n_envs)
+    # SB3's default logger makes an empty /tmp/SB3-<date> folder per run even when it writes nothing.
+    model.set_logger(Logger(folder=None, output_formats=[]))
     return model
 
 

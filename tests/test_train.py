@@ -134,3 +134,24 @@ def test_multirun_sweep_writes_one_folder_per_seed(tmp_path, launcher):
     assert sorted(json.loads(p.read_text())["seed"] for p in summaries) == [0, 1]
     for p in summaries:
         assert (p.parent / "metrics.csv").exists()
+
+
+def test_a_frames_budget_counts_full_length_episodes_of_frames(tmp_path):
+    # Hopper's episodes end when it falls: counted in finished episodes, a run of such an env ends in its warm-up.
+    cfg = make_cfg("env=gyre_param", "agent=td3", "protocol.budget=frames", "protocol.total_episodes=6")
+    summary = train(cfg, tmp_path)
+    n_envs, steps = cfg.protocol.n_envs, cfg.protocol.max_steps
+    assert summary["frames"] == 3 * n_envs * steps  # ceil(6 / n_envs) collections, whatever the goals ended
+    assert summary["updates"] == cfg.protocol.updates_per_episode * n_envs * 2  # the two after the warm-up's
+    assert summary["final_eval_return"] is not None
+
+
+def test_a_frames_budget_is_refused_for_agents_that_count_episodes(tmp_path):
+    from hyperrl.common.errors import ConfigError
+
+    cfg = make_cfg("env=gyre_param", "agent=shac", "protocol.budget=frames")
+    with pytest.raises(ConfigError, match="protocol.budget=frames is for the replay-buffer agents"):
+        train(cfg, tmp_path)
+    with pytest.raises(ConfigError, match="protocol.budget must be one of episodes, frames"):
+        train(make_cfg("protocol.budget=steps"), tmp_path / "b")
+    assert not any(tmp_path.iterdir())

@@ -129,10 +129,16 @@ class NewEpisodes:
     lengths: torch.Tensor  # (count,)
     first: int  # episodes of the run before these
     frames_before: int  # frames of the run before this collection
+    budget: tuple[int, int] | None = None  # the run's budget before and after, where it counts other than episodes
 
     @property
     def count(self) -> int:
         return self.sums.shape[0]
+
+    @property
+    def spent(self) -> tuple[int, int]:
+        """The run's budget (:meth:`~hyperrl.training.protocol.Protocol.spent`) before and after this collection."""
+        return self.budget if self.budget is not None else (self.first, self.first + self.count)
 
 
 def episode_rows(

@@ -10,7 +10,9 @@ from dataclasses import dataclass, fields
 
 from hyperrl.common.errors import ConfigError
 
-__all__ = ["Protocol"]
+__all__ = ["Protocol", "BUDGETS"]
+
+BUDGETS = ("episodes", "frames")
 
 
 @dataclass
@@ -28,6 +30,9 @@ class Protocol:
     buffer_size: int = 200_000
     checkpoint_every: int = 1
     max_steps: int | None = None  # shorter episodes than the env's default (smoke tests)
+    # What total_episodes, eval_every and updates_per_episode count: finished episodes, or (frames) the frames of
+    # full-length episodes, for envs whose episodes end early (Hopper's falls) and would end a run in its warm-up.
+    budget: str = "episodes"
 
     @property
     def warmup_iterations(self) -> int:
@@ -42,6 +47,15 @@ class Protocol:
             (800, 12)
         """
         return int(self.max_steps if self.max_steps is not None else env_max_steps)
+
+    def spent(self, episodes: int, frames: int, episode_steps: int) -> int:
+        """The budget a run has used: its finished ``episodes``, or under ``budget: frames`` its frames in episodes.
+
+        Example:
+            >>> Protocol().spent(37, 4000, 200), Protocol(budget="frames").spent(37, 4000, 200)
+            (37, 20)
+        """
+        return episodes if self.budget == "episodes" else frames // episode_steps
 
     def planned_updates(self) -> int:
         """Gradient updates of a run whose episodes all last the full length (goals reached early change it)."""
@@ -65,7 +79,7 @@ class Protocol:
 so no gradient update would run
         """
         for f in fields(self):
-            value, wanted = getattr(self, f.name), (str if f.name == "name" else int)
+            value, wanted = getattr(self, f.name), (str if f.name in ("name", "budget") else int)
             if (value is None and f.name == "max_steps") or (isinstance(value, wanted) and not isinstance(value, bool)):
                 continue
             kind = "a string" if wanted is str else "an integer" + (" or null" if f.name == "max_steps" else "")
@@ -82,6 +96,8 @@ so no gradient update would run
         for key in positive:
             if int(getattr(self, key)) < 1:
                 raise ConfigError(f"protocol.{key} must be >= 1, got {getattr(self, key)}")
+        if self.budget not in BUDGETS:
+            raise ConfigError(f"protocol.budget must be one of {', '.join(BUDGETS)}, got {self.budget!r}")
         if self.warmup_episodes < 0:
             raise ConfigError(f"protocol.warmup_episodes must be >= 0, got {self.warmup_episodes}")
         if self.updates_per_episode < 1:

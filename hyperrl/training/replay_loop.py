@@ -1,6 +1,6 @@
 """The replay-buffer loop of the paper's Algorithm 2 (TD3 and SAC agents), on TorchRL's ``Collector`` and buffer.
 
-:func:`train_from_replay` repeats one iteration: collect a batch of ``n_envs`` episodes, :func:`store` it,
+:func:`train_from_replay` repeats one iteration: collect a batch of ``n_envs`` episodes (``n_envs x max_steps`` frames), :func:`store` it,
 :func:`update_phase` (``updates_per_episode`` calls of the agent's public :meth:`~hyperrl.agents.base.Agent.update`
 per new episode), evaluate when due, log the episodes' rows, :func:`save_checkpoint`.
 """
@@ -63,18 +63,19 @@ def train_from_replay(
     start = time.perf_counter() - progress.seconds
     with shut_down_at_exit(pieces):
         for data in pieces.collector:
-            if progress.episodes >= protocol.total_episodes:
+            if protocol.spent(progress.episodes, progress.frames, env.max_steps) >= protocol.total_episodes:
                 break
             iteration_start = time.perf_counter()
             episodes = store(run, pieces, data)
-            losses = update_phase(run, pieces, episodes.count)
+            (before, after) = episodes.spent
+            losses = update_phase(run, pieces, after - before)
             evaluation = evaluate_when_due(eval_env, agent.actor, run.eval_seed, progress, protocol, episodes)
             progress.seconds = time.perf_counter() - start
             log_rows(pieces, episode_rows(episodes, losses, evaluation, progress))
-            final = progress.episodes >= protocol.total_episodes
+            final = after >= protocol.total_episodes
             if progress.iteration % protocol.checkpoint_every == 0 or final:
                 save_checkpoint(run, pieces)
-            show_progress(pieces, episodes.count, data.numel(), time.perf_counter() - iteration_start)
+            show_progress(pieces, after - before, data.numel(), time.perf_counter() - iteration_start)
             if final:
                 break
     return write_summary(
@@ -151,13 +152,18 @@ def store(run: TrainingRun, pieces: Pieces, data: TensorDictBase) -> NewEpisodes
         torch.cat([nxt["reward"], nxt["state_cost"], nxt["action_cost"]], dim=-1),
         nxt["done"].squeeze(-1),
     )
-    episodes = NewEpisodes(sums, lengths, first=progress.episodes, frames_before=progress.frames - data.numel())
+    frames_before, protocol, steps = progress.frames - data.numel(), run.protocol, pieces.env.max_steps
+    budget = None
+    if protocol.budget != "episodes":
+        budget = (protocol.spent(progress.episodes, frames_before, steps), protocol.spent(0, progress.frames, steps))
+    episodes = NewEpisodes(sums, lengths, first=progress.episodes, frames_before=frames_before, budget=budget)
     progress.episodes += episodes.count
     return episodes
 
 
 def update_phase(run: TrainingRun, pieces: Pieces, new_episodes: int) -> tuple[float | None, float | None]:
-    """``updates_per_episode`` gradient updates per finished episode, after the warm-up and once a batch is stored.
+    """``updates_per_episode`` gradient updates per new episode of the budget (finished, or of frames under
+    ``budget: frames``), after the warm-up and once a batch is stored.
 
     Returns the mean critic and actor losses (``None`` without updates). A non-finite critic loss stops the run.
     """

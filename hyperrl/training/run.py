@@ -116,7 +116,7 @@ def open_logs(
         progress.random_return = random_policy_return(eval_env, run.seed, run.device)
     bar = ProgressBar(
         total=run.protocol.total_episodes,
-        initial=progress.episodes,
+        initial=run.protocol.spent(progress.episodes, progress.frames, eval_env.max_steps),
         desc=f"{run.config['env'].get('name', '')}/{run.agent_name}",
         enabled=run.config.get("logger", {}).get("progress", True),
     )
@@ -204,9 +204,9 @@ def evaluate_when_due(
     Returns the evaluation's ``metrics.csv`` columns (empty when none was due) and records it in ``progress``.
     Both training loops evaluate by this rule, on the evaluation env of seed :func:`eval_seed`.
     """
-    every = protocol.eval_every
-    crossed = episodes.first // every < progress.episodes // every
-    final = progress.episodes >= protocol.total_episodes
+    every, (before, after) = protocol.eval_every, episodes.spent
+    crossed = before // every < after // every
+    final = after >= protocol.total_episodes
     if not episodes.count or not (crossed or final):
         return {}
     returns = evaluate(eval_env, actor, seed)

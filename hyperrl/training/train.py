@@ -65,6 +65,11 @@ def train(cfg: DictConfig | Mapping[str, Any], run_dir: str | Path, check_only: 
     if run.finished is not None:
         return run.finished
     env, eval_env, agent = build_envs_and_agent(run)
+    if run.protocol.budget != "episodes" and isinstance(agent, (DaggerAgent, ShacAgent)):
+        raise ConfigError(
+            f"protocol.budget={run.protocol.budget} is for the replay-buffer agents (TD3 and SAC kinds); "
+            f"{run.agent_name} counts its budget in episodes"
+        )
     checkpoint = open_checkpoint(run)
     if check_only:
         return {"checked": True, "resume": checkpoint is not None}
