@@ -118,3 +118,21 @@ def test_the_curve_figure_draws_each_seed_the_means_and_their_differences():
     left, right = fig.axes
     assert len(left.get_lines()) == 1 + 1 + 2 + 1 and right.get_ylabel() == "return difference"
     fig.clf()
+
+
+def test_a_terminating_systems_map_gives_each_cells_reach_rate_and_steps_to_reach(tmp_path):
+    cfg = {"name": "gyre_param", "system": "gyre", "A_range": [0.1, 0.4], "omega_range": [0.6, 3.1]}
+    grid = evaluate_grid(cfg, load_policy(GYRE_RUN), {"A": torch.tensor([0.1, 0.4])}, 8, seed=2, max_steps=200)
+    episodes = grid["returns"].shape[-1]
+    assert ((grid["reach_rate"] * episodes).round() == grid["reach_rate"] * episodes).all()  # a share of 8
+    reached = grid["reach_rate"] > 0
+    assert reached.any() and (grid["steps_to_reach"][reached] < 200).all()
+    assert grid["steps_to_reach"][~reached].isnan().all()
+    out = tmp_path / "maps"
+    assert evaluate([str(GYRE_RUN), "--out", str(out), "--cells", "2", "--episodes-per-cell", "2",
+                     "--max-steps", "60", "--no-rollouts"]) == 0  # fmt: skip
+    with open(out / "generalization.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert list(rows[0])[-2:] == ["reach_rate", "steps_to_reach"]
+    assert all(0 <= float(r["reach_rate"]) <= 1 for r in rows)
+    assert (out / "reach_maps_gyre_param.png").exists()

@@ -6,7 +6,9 @@
 
 RUN is a run folder (``actor.pt`` or ``checkpoint.pt`` beside ``config.yaml``) or a folder of runs, all of one
 env. Writes ``DIR/generalization.csv`` (one row per run and grid cell), one heatmap per run (``maps/``), the
-mean map over seeds of each agent, the difference maps ``hyperl - <agent>`` (and ``hyperl_sac - sac``), and
+mean map over seeds of each agent, the difference maps ``hyperl - <agent>`` (and ``hyperl_sac - sac``), for a
+system whose episodes end early (``terminates``: the gyre's goal) each cell's ``reach_rate`` and ``steps_to_reach``
+in the CSV and the mean reach-rate maps (``reach_maps_<env>.png``), and
 the paper's rollout figures (KS controlled solutions, or gyre trajectories over the FTLE field with their cost
 curves). ``--params`` chooses what the policies see as mu (:mod:`hyperrl.estimation`; the dynamics always run
 with the true mu): the true values (default), the nominal centre of the training range, the truth plus noise
@@ -64,6 +66,7 @@ log = logging.getLogger(__name__)
 # Difference maps beyond "hyperl - <agent>": each hypernetwork agent against its MLP counterpart.
 COUNTERPARTS = {"hyperl_sac": "sac"}
 COLUMNS_AFTER_AXES = ["return_mean", "return_std", "episodes", "in_training_range"]
+REACH_COLUMNS = ["reach_rate", "steps_to_reach"]  # last, and only for systems whose episodes end early
 OUTPUTS = Outputs("python -m hyperrl.evaluate", ("generalization.csv", "evaluation.json", "*.png", "maps/*.png"))
 
 
@@ -278,6 +281,18 @@ def _map_figures(runs: list[EvaluatedRun], axes, values, box, out: Path, env_nam
         ),
         out / f"mean_maps_{env_name}.png",
     )
+    if resolve_system(runs[0].env_cfg.get("system")).terminates:
+        by_agent: dict[str, list[np.ndarray]] = defaultdict(list)
+        for run in runs:
+            by_agent[_seeds_label(run.agent, seeds[run.agent])].append(run.grid["reach_rate"].numpy())
+        reach = {title: np.mean(maps, axis=0) for title, maps in sorted(by_agent.items())}
+        save_figure(
+            map_grid_figure(
+                reach, axis_1, axis_2, dict.fromkeys(reach, box), label="reach rate",
+                suptitle=f"{env_name}: mean over seeds of the share of episodes that reach the goal",
+            ),
+            out / f"reach_maps_{env_name}.png",
+        )  # fmt: skip
     diffs = difference_maps(means)
     if diffs:
         save_figure(
@@ -322,6 +337,8 @@ def main(argv: list[str] | None = None) -> int:
     timings: list[dict[str, Any]] = []
     make_transform = _transform_factory(args, runs[0].env_cfg)
     source = args.params_spec.label
+    # A system whose episodes end early (the gyre's goal) gets each cell's reach rate and steps to reach too.
+    reach = resolve_system(runs[0].env_cfg.get("system")).terminates
     for run in tqdm(runs, desc="grids", unit="run"):
         start, cpu = time.perf_counter(), time.process_time()
         run.grid = evaluate_grid(
@@ -340,9 +357,11 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(
                 [run.env_cfg.get("name"), run.agent, run.seed, *(f"{c[cell]:.6g}" for c in columns),
                  f"{float(run.grid['return_mean'][cell]):.6g}", f"{float(run.grid['return_std'][cell]):.6g}",
-                 episodes, bool(inside[cell]), str(run.path), source]
+                 episodes, bool(inside[cell]), str(run.path), source,
+                 *((f"{float(run.grid[k][cell]):.6g}" for k in REACH_COLUMNS) if reach else ())]
             )  # fmt: skip
     header = ["env", "agent", "seed", *(a.name for a in axes), *COLUMNS_AFTER_AXES, "run", "params_source"]
+    header += REACH_COLUMNS if reach else []
     settings = {
         "cells": args.cells,
         "episodes_per_cell": episodes,

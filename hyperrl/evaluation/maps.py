@@ -154,8 +154,9 @@ def evaluate_grid(
     episodes (of ``max_steps`` steps, the env's own length by default). A ``transform`` (fresh: it is appended
     to this call's env) changes what the policy sees, e.g. :class:`hyperrl.estimation.NoisyParams`; the starts
     stay those of the bare env. Returns a TensorDict of batch ``(n_axis1, n_axis2)`` (``(n_axis1,)`` for one
-    axis) with ``return_mean``, ``return_std``, ``state_cost_mean``, ``length_mean``, ``returns``
-    ``(..., episodes)`` and the axis values.
+    axis) with ``return_mean``, ``return_std``, ``state_cost_mean``, ``length_mean``, ``reach_rate`` (the
+    share of episodes that ended by the system's termination), ``steps_to_reach`` (their mean length; NaN where
+    none did), ``returns`` ``(..., episodes)`` and the axis values.
 
     Example:
         >>> import torch
@@ -189,6 +190,8 @@ def evaluate_grid(
     with seeded_random_actions(seed, device) if policy is None else nullcontext():
         result = rollout_returns(rollout_from(env, policy, env.shared_starts(params).reshape(-1)))
     returns = result["return"].double().reshape(*shape, episodes_per_cell)
+    reached = result["terminated"].reshape(*shape, episodes_per_cell)
+    steps_reaching = torch.where(reached, result["length"].double().reshape(reached.shape), torch.nan)
     return TensorDict(
         {
             **dict(zip(axis_names, meshes, strict=True)),
@@ -196,6 +199,9 @@ def evaluate_grid(
             "return_std": returns.std(-1, unbiased=False),
             "state_cost_mean": result["state_cost"].double().reshape(*shape, -1).mean(-1),
             "length_mean": result["length"].double().reshape(*shape, -1).mean(-1),
+            # where an episode ends by the system's termination (the gyre's goal): how often, and how fast
+            "reach_rate": reached.double().mean(-1),
+            "steps_to_reach": steps_reaching.nanmean(-1),
             "returns": returns,
         },
         batch_size=shape,
