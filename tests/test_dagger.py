@@ -67,17 +67,23 @@ def test_the_first_iteration_acts_with_the_teacher_and_every_visited_state_is_la
     config = replace(AGENTS["dagger"], hidden=(8, 8), teacher_iterations=1)
     actor = build_dagger_agent("dagger", env, config).actor
     teacher = MPCTeacher.for_env(env, config, torch.Generator().manual_seed(0))
-    assert teacher.settings.replan_every == 1 and teacher.settings.candidates == 1024  # the gyre's MPC, every step
+    assert teacher.settings.replan_every == 5 and teacher.settings.candidates == 1024  # the gyre's MPC
     start = teacher.generator.get_state()
     rollout = collect(env, actor, teacher, beta=mixture_weight(config.beta_decay, 1))
     alive = _in_episode(rollout)
     assert rollout.shape == (4, 10) and teacher.labels == int(alive.sum())
+    assert teacher.plans == int(alive[:, [0, 5]].sum())  # planned on the MPC's schedule, steps 0 and 5
     assert torch.equal(rollout["action"][alive], rollout[TEACHER_ACTION][alive])
-    # The first label is the planner's first action at the start state, from the zero warm start (as mpc's).
+    # The first labels are the planner's first actions at the start state, from the zero warm start (as mpc's):
+    # the plan's first five, one per step, until the next plan.
     td = twin.reset()
     first = plan(teacher.model, twin.state, 0, torch.zeros(4, 10, 2), td["params"], teacher.settings,
                  torch.Generator().set_state(start))  # fmt: skip
-    torch.testing.assert_close(rollout[TEACHER_ACTION][:, 0], first[:, 0], rtol=0, atol=0)
+    early = alive[:, :5]
+    torch.testing.assert_close(rollout[TEACHER_ACTION][:, :5][early], first[:, :5][early], rtol=0, atol=0)
+    every_step = MPCTeacher.for_env(env, replace(config, teacher_replan_every=1), torch.Generator().manual_seed(0))
+    collect(env, actor, every_step, beta=1.0)
+    assert every_step.settings.replan_every == 1 and every_step.plans == every_step.labels
     # With beta = 0 the env steps with the learner's actions; the teacher still labels every state it visits.
     rollout = collect(env, actor, teacher, beta=0.0)
     alive = _in_episode(rollout)

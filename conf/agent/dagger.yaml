@@ -3,8 +3,9 @@
 # (MSE in action space, Adam) on the MPC teacher's first action at every state the mixture policy visits.
 # Iteration i acts with the teacher at rate beta_decay^(i-1): the first iteration is the teacher's; 0: only the
 # first, then the learner's alone (Ross et al.'s two schedules).
-# The teacher is hyperrl.control's planner with the system's MPC settings, re-planned at every step;
-# teacher_horizon / teacher_iterations: a cheaper teacher (null: the system's MPC horizon and iterations).
+# The teacher is hyperrl.control's MPC with the system's settings: it plans every replan_every steps and
+# follows its plan in between, so a label is the MPC's own action at that state. teacher_horizon /
+# teacher_iterations / teacher_replan_every: another teacher (null: the system's MPC settings; 1: plan at every state).
 name: dagger
 algorithm: dagger
 arch: mlp
@@ -15,3 +16,4 @@ actor_lr: 1.0e-3
 beta_decay: 0.5
 teacher_horizon: null
 teacher_iterations: null
+teacher_replan_every: null

@@ -12,3 +12,4 @@ actor_lr: 1.0e-3
 beta_decay: 0.5
 teacher_horizon: null
 teacher_iterations: null
+teacher_replan_every: null

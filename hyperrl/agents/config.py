@@ -60,6 +60,9 @@ class AgentConfig:
     beta_decay: float = 0.5  # iteration i acts with the teacher at rate beta_decay^(i-1): the first is all teacher
     teacher_horizon: int | None = None  # None: the system's MPC horizon (hyperrl.control.default_mpc)
     teacher_iterations: int | None = None  # None: the system's MPC iterations
+    # None: the system's MPC replan_every, so a label is the action the MPC itself takes at that step (between its
+    # plans it follows the last one); 1: a fresh plan at every labelled state, replan_every times the planner's cost.
+    teacher_replan_every: int | None = None
 
     @classmethod
     def from_mapping(cls, base: AgentConfig, overrides: Mapping[str, Any] | None) -> AgentConfig:
@@ -89,7 +92,7 @@ class AgentConfig:
             raise ValueError(f"agent.algorithm must be one of {list(ALGORITHMS)}, got {self.algorithm!r}")
         if not 0 <= self.beta_decay <= 1:
             raise ValueError(f"agent.beta_decay must be in [0, 1], got {self.beta_decay}")
-        for name in ("teacher_horizon", "teacher_iterations"):
+        for name in ("teacher_horizon", "teacher_iterations", "teacher_replan_every"):
             if getattr(self, name) is not None and int(getattr(self, name)) < 1:
                 raise ValueError(f"agent.{name} must be an integer >= 1 or null, got {getattr(self, name)}")
         if self.value_arch not in ("mlp", "hyper"):

@@ -16,8 +16,8 @@ DAgger has no random warm-up: its first iteration is the teacher's (``beta_1 = 1
 not used. The run writes what every run writes (``config.yaml``, ``metrics.csv`` with a row per training episode,
 its ``actor_loss`` the iteration's mean regression loss, ``actor.pt``, ``checkpoint.pt``, ``summary.json``), so
 evaluation, reports, planners and robustness read it unchanged. What the labels cost goes to ``summary.json``:
-``teacher_cpu_seconds`` (this process's CPU time inside the planner), ``teacher_labels`` (states labelled) and
-``teacher_settings``. ``frames`` counts the steps that belong to an episode.
+``teacher_cpu_seconds`` (this process's CPU time inside the planner), ``teacher_labels`` (states labelled),
+``teacher_plans`` (states planned at) and ``teacher_settings``. ``frames`` counts the steps that belong to an episode.
 """
 
 from __future__ import annotations
@@ -69,13 +69,15 @@ class MPCTeacher:
     """The library's MPC as DAgger's expert: at any state, the first action of the plan made there.
 
     The planner (:func:`hyperrl.control.planners.plan`) through the system's planning model, with the system's
-    MPC settings (``teacher_horizon``, ``teacher_iterations`` override them) and a re-planning at every step,
-    since every visited state needs its label. Each plan is warm-started from the row's previous plan shifted
-    by one step, as :func:`hyperrl.control.mpc` does, and its horizon is cut at the episode's end: no return
+    MPC settings (``teacher_horizon``, ``teacher_iterations``, ``teacher_replan_every`` override them). As the MPC
+    does, it plans every ``replan_every`` steps and follows its plan in between, so every visited state's label is
+    the action the MPC takes there (``teacher_replan_every: 1`` plans at every state, at ``replan_every`` times the
+    cost). Each plan is warm-started from the row's previous plan shifted by the steps since, as
+    :func:`hyperrl.control.mpc` does, and its horizon is cut at the episode's end: no return
     depends on the actions past ``max_steps`` (the planner counts no reward there), so the cut only saves their
     samples, 138 of the gyre's 150 steps under ``protocol=smoke`` (the sampler's draws follow the plan's length,
-    so the labels are the same planner's, not bit for bit ``mpc``'s). ``cpu_seconds`` and ``labels`` count the
-    cost: this process's CPU time inside the planner, and the states labelled.
+    so the labels are the same planner's, not bit for bit ``mpc``'s). ``cpu_seconds``, ``labels`` and ``plans`` count
+    the cost: this process's CPU time inside the planner, the states labelled, and those planned at.
 
     Example:
         >>> import torch
@@ -88,6 +90,8 @@ class MPCTeacher:
         >>> action, plans = teacher.label(env.state, 0, plans, td["params"], torch.tensor([True, False]))
         >>> action.shape, action[1].tolist(), teacher.labels  # the second row's episode is over: not planned
         (torch.Size([2, 2]), [0.0, 0.0], 1)
+        >>> teacher.settings.replan_every, teacher.plans  # the gyre's MPC plans every 5 steps
+        (5, 1)
         >>> plans.shape  # the next step's warm starts: shifted, cut to the 5 steps left
         torch.Size([2, 5, 2])
     """
@@ -97,12 +101,14 @@ class MPCTeacher:
     generator: torch.Generator
     cpu_seconds: float = 0.0
     labels: int = 0
+    plans: int = 0
 
     @classmethod
     def for_env(cls, env: ParametricEnv, config: AgentConfig, generator: torch.Generator) -> MPCTeacher:
         settings = mpc_settings(
-            env, horizon=config.teacher_horizon, iterations=config.teacher_iterations, replan_every=1
-        )
+            env, horizon=config.teacher_horizon, iterations=config.teacher_iterations,
+            replan_every=config.teacher_replan_every,
+        )  # fmt: skip
         return cls(planning_model(env), settings, generator)
 
     def horizon(self, step: int) -> int:
@@ -118,16 +124,18 @@ class MPCTeacher:
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """The teacher's actions ``(B, d)`` at the rows' states at step ``step``, and the next step's warm starts.
 
-        Plans for the ``running`` rows only, in one call (they share the step); the others get zeros. The planner
-        takes one step index for the whole batch, which the rows of a collection share.
+        At a step of the MPC's schedule (``step % replan_every == 0``) it plans for the ``running`` rows, in one
+        call (they share the step; the planner takes one step index for the whole batch); in between, the label is
+        the plan's next action. Rows not ``running`` get zeros.
         """
         rows = torch.nonzero(running).squeeze(-1)
-        if rows.numel():
+        if rows.numel() and step % self.settings.replan_every == 0:
             start = time.process_time()
             plans = plans.clone()
             plans[rows] = plan(self.model, state[rows], step, plans[rows], params[rows], self.settings, self.generator)
             self.cpu_seconds += time.process_time() - start
-            self.labels += rows.numel()
+            self.plans += rows.numel()
+        self.labels += rows.numel()
         action = torch.where(running[:, None], plans[:, 0], torch.zeros_like(plans[:, 0]))
         # Warm start: shift by one step, repeating the last action, and cut to the next step's horizon.
         shifted = torch.cat((plans[:, 1:], plans[:, -1:]), dim=1)[:, : self.horizon(step + 1)]
@@ -135,16 +143,18 @@ class MPCTeacher:
 
     def state_dict(self) -> dict[str, Any]:
         """The cost counters (the generator's state is checkpointed with the run's RNG states)."""
-        return {"cpu_seconds": self.cpu_seconds, "labels": self.labels}
+        return {"cpu_seconds": self.cpu_seconds, "labels": self.labels, "plans": self.plans}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.cpu_seconds, self.labels = float(state["cpu_seconds"]), int(state["labels"])
+        self.plans = int(state.get("plans", self.labels))  # a checkpoint from before the count planned every state
 
     def summary(self) -> dict[str, Any]:
         """The entries of ``summary.json`` that say what the labels cost, and which teacher gave them."""
         return {
             "teacher_cpu_seconds": round(self.cpu_seconds, 3),
             "teacher_labels": self.labels,
+            "teacher_plans": self.plans,
             "teacher_settings": asdict(self.settings),
         }
 
