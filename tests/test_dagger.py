@@ -19,8 +19,9 @@ from hyperrl.agents import AGENTS
 from hyperrl.agents.dagger import TEACHER_ACTION, build_dagger_agent, mix, mixture_weight
 from hyperrl.agents.policy import load_policy
 from hyperrl.common.errors import ConfigError
+from hyperrl.control.core import default_mpc
 from hyperrl.control.planners import plan
-from hyperrl.envs import GyreEnv
+from hyperrl.envs import GyreEnv, resolve_system
 from hyperrl.evaluation.rollouts import evaluate_run
 from hyperrl.training.collection import make_replay_buffer
 from hyperrl.training.imitation_loop import MPCTeacher, collect
@@ -123,7 +124,13 @@ def test_a_smoke_run_writes_every_file_and_its_policy_evaluates_unchanged(tmp_pa
     assert summary["updates"] > 0 and rows[-1]["actor_loss"] != "" and all(r["critic_loss"] == "" for r in rows)
     # Every state of every episode was labelled once, and what that cost is on record.
     assert summary["teacher_labels"] == summary["frames"] and summary["teacher_cpu_seconds"] > 0
-    assert summary["teacher_settings"]["replan_every"] == 1 and summary["teacher_settings"]["iterations"] == 2
+    # On the system's MPC schedule (every 5 steps for the gyre and the KS): fewer plans than labels.
+    replan_every = default_mpc(resolve_system(env.removesuffix("_param"))).replan_every
+    settings = summary["teacher_settings"]
+    assert settings["replan_every"] == replan_every and settings["iterations"] == 2
+    assert 0 < summary["teacher_plans"] <= summary["teacher_labels"] and (replan_every > 1) == (
+        summary["teacher_plans"] < summary["teacher_labels"]
+    )
     assert json.loads((tmp_path / "summary.json").read_text())["teacher_labels"] == summary["teacher_labels"]
     policy = load_policy(tmp_path)
     assert policy.record["agent"] == agent and policy.record["agent_config"]["algorithm"] == "dagger"

@@ -1,8 +1,9 @@
 """The replay-buffer loop of the paper's Algorithm 2 (TD3 and SAC agents), on TorchRL's ``Collector`` and buffer.
 
-:func:`train_from_replay` repeats one iteration: collect a batch of ``n_envs`` episodes (``n_envs x max_steps`` frames), :func:`store` it,
-:func:`update_phase` (``updates_per_episode`` calls of the agent's public :meth:`~hyperrl.agents.base.Agent.update`
-per new episode), evaluate when due, log the episodes' rows, :func:`save_checkpoint`.
+:func:`train_from_replay` repeats one iteration: collect a batch of ``n_envs`` episodes (``n_envs x max_steps``
+frames), :func:`store` it, :func:`update_phase` (``updates_per_episode`` calls of the agent's public
+:meth:`~hyperrl.agents.base.Agent.update` per new episode of the budget), evaluate when due, log the episodes'
+rows, :func:`save_checkpoint`.
 """
 
 from __future__ import annotations

@@ -30,6 +30,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
+from hyperrl.common.files import save_figure  # noqa: E402
 from hyperrl.common.machine import machine_record  # noqa: E402
 from hyperrl.control.core import mpc, policy_rollout, replay, start_state  # noqa: E402
 from hyperrl.control.gap import find_policy_runs  # noqa: E402
@@ -37,7 +38,6 @@ from hyperrl.control.planners import PlannerSettings  # noqa: E402
 from hyperrl.dynamics.gyre import DOMAIN, double_gyre_velocity  # noqa: E402
 from hyperrl.envs import make_env  # noqa: E402
 from hyperrl.envs.rollouts import rollout_returns  # noqa: E402
-from hyperrl.common.files import save_figure  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 QUICK = HERE.parent
@@ -101,7 +101,9 @@ def reach_table(rows: list[dict], max_steps: int) -> list[dict]:
                 "mean_cost_reaching": float(cost[reached].mean()) if reached.any() else math.nan,
                 "mean_cost_failing": float(cost[~reached].mean()) if (~reached).any() else math.nan,
                 # the reaching episodes' cost against MPC's on the same instances: how fast when it gets there
-                "reaching_cost_over_mpc": float(cost[reached].sum() / mpc_same[reached].sum()) if reached.any() else math.nan,
+                "reaching_cost_over_mpc": (
+                    float(cost[reached].sum() / mpc_same[reached].sum()) if reached.any() else math.nan
+                ),
                 "cost_share_failing": float(cost[~reached].sum() / cost.sum()),
             }
         )
