@@ -2,7 +2,8 @@
 # The gymnasium study (conf/study/gym.yaml, gym_cheetah.yaml), in stages:
 #   bash docs/results/cpu-quick/gym/run.sh [train|report|maps ...]   (default: all three, in this order)
 #   train   pendulum_param: hyperl, td3, td3_nomu, sac, hyperl_sac x seeds 0-4; cheetah_param (pip install -e
-#           '.[mujoco]'): hyperl, td3, td3_nomu x seeds 0-2. Resumable at run granularity.
+#           '.[mujoco]'): hyperl, td3, td3_nomu, hyperl_nomu x seeds 0-4; hopper_param: the same four x seeds 0-2.
+#           Resumable at run granularity.
 #   report  hyperrl.report's tables (P(hyperl > agent) with rliable intervals) and curves, per task
 #   maps    hyperrl.evaluate's generalization maps over both parameters, inside and outside the training range
 set -euo pipefail
@@ -14,9 +15,11 @@ for stage in $STAGES; do
   case $stage in
     train)
       python train.py +study=gym -m
-      python train.py +study=gym_cheetah -m ;;
+      python train.py +study=gym_cheetah -m
+      python train.py +study=gym_hopper -m ;;
     report)
-      for env in pendulum_param cheetah_param; do
+      for env in pendulum_param cheetah_param hopper_param; do
+        [ -d $HERE/runs/$env ] || continue
         python -m hyperrl.report $HERE/runs/$env --out $HERE/report/$env
       done ;;
     maps)
@@ -24,7 +27,13 @@ for stage in $STAGES; do
       python -m hyperrl.evaluate $HERE/runs/pendulum_param --out $HERE/maps/pendulum_param --cells 7 \
         --episodes-per-cell 16 --axis-1 0.25 3.0 --axis-2 0.25 3.0 --no-rollouts
       python -m hyperrl.evaluate $HERE/runs/cheetah_param --out $HERE/maps/cheetah_param --cells 5 \
-        --episodes-per-cell 8 --axis-1 0.25 3.0 --axis-2 0.25 2.0 --no-rollouts ;;
+        --episodes-per-cell 8 --axis-1 0.25 3.0 --axis-2 0.25 2.0 --no-rollouts
+      # torso mass 0.25-3, foot friction 0.5-2.5 (training: 0.5-2 and 0.5-1.5); below 0.5 the foot's 2.0 scaled
+      # falls under the floor's 1.0, which MuJoCo then takes: nothing would change there
+      if [ -d $HERE/runs/hopper_param ]; then
+        python -m hyperrl.evaluate $HERE/runs/hopper_param --out $HERE/maps/hopper_param --cells 5 \
+          --episodes-per-cell 8 --axis-1 0.25 3.0 --axis-2 0.5 2.5 --no-rollouts
+      fi ;;
     *) echo "error: unknown stage $stage (train, report, maps)" >&2; exit 2 ;;
   esac
 done
