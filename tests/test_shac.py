@@ -17,6 +17,7 @@ from omegaconf import OmegaConf
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torch import nn
+from torchrl.envs import ExplorationType, set_exploration_type
 
 import hyperrl.training.persistence as persistence
 import hyperrl.training.physics_loop as shac_training
@@ -273,3 +274,25 @@ def test_the_committed_shac_runs_keep_their_windows_under_the_systems_default(mo
             current = prepare_run(cfg, folder.parent / "not-a-run").config
             differences = config_differences(recorded_config(folder), current)
             assert all(d.startswith("agent.tau: 0.2 in the run, 0.005 now") for d in differences), (folder, differences)
+
+
+def test_a_stochastic_actor_samples_in_the_windows_its_scale_learns_and_its_policy_file_acts_by_tanh_loc(tmp_path):
+    env = GyreEnv(batch_size=[4], seed=0)
+    td = env.reset()
+    agent = build_shac_agent("shac", env, {"hidden": [8, 8], "stochastic_actor": True})
+    start = WindowStart(env.state.clone(), torch.zeros(4, dtype=torch.long), td["params"])
+    with set_exploration_type(ExplorationType.RANDOM):
+        first, second = (rollout_window(env, agent.window_actor, start, 3) for _ in range(2))
+    assert not torch.equal(first["action"], second["action"])  # sampled
+    loss, _ = agent.loss.actor_loss(first)
+    loss.backward()
+    last = [m for m in agent.window_actor.modules() if isinstance(m, nn.Linear)][-1]  # [loc, scale] pre-activations
+    scale_rows = last.weight.grad[env.action_dim :]
+    assert torch.isfinite(scale_rows).all() and scale_rows.abs().sum() > 0  # the return's gradient reaches the scale
+    summary = train(make_cfg("agent=shac", "agent.stochastic_actor=true", *TINY[1:]), tmp_path)
+    policy = load_policy(tmp_path / "actor.pt")
+    out = policy(env.reset().select("observation", "params"))
+    torch.testing.assert_close(out["action"], torch.tanh(out["loc"]))
+    assert evaluate_run(tmp_path)["return_mean"] == pytest.approx(summary["final_eval_return"], rel=1e-6)
+    with pytest.raises(ConfigError, match="agent.stochastic_actor is SHAC's option"):
+        train(make_cfg("agent=td3", "agent.stochastic_actor=true"), tmp_path / "td3")

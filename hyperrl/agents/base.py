@@ -151,8 +151,8 @@ def _context(cfg: AgentConfig, obs_dim: int, params_dim: int) -> tuple[list[str]
 def build_actor(cfg: AgentConfig, obs_dim: int, params_dim: int, action_dim: int) -> TensorDictModule:
     """The deterministic actor of ``cfg``, freshly initialised: ``(observation[, params]) -> action``.
 
-    SAC: a :class:`~hyperrl.nets.DeterministicPolicy` (``action = tanh(loc)``) around the ``TanhNormal``
-    policy, which is its ``stochastic_actor`` and shares its parameters.
+    SAC (and SHAC with ``stochastic_actor``): a :class:`~hyperrl.nets.DeterministicPolicy` (``action = tanh(loc)``)
+    around the ``TanhNormal`` policy, which is its ``stochastic_actor`` and shares its parameters.
 
     Example:
         >>> from hyperrl.agents import AGENTS, build_actor
@@ -161,7 +161,7 @@ def build_actor(cfg: AgentConfig, obs_dim: int, params_dim: int, action_dim: int
     """
     keys, in_dim = _context(cfg, obs_dim, params_dim)
     params_dim = params_dim if cfg.use_params else 0  # a hypernetwork of the observation alone
-    if cfg.algorithm == "sac":
+    if cfg.algorithm == "sac" or cfg.stochastic_actor:
         if cfg.arch == "hyper":
             gaussian = hyper_gaussian_actor(obs_dim, params_dim, action_dim, **_net_kwargs(cfg))
         else:

@@ -56,6 +56,9 @@ class AgentConfig:
     # The share of the old target value net kept at each update, SHAC's target_critic_alpha:
     # target <- target_keep * target + (1 - target_keep) * critic. TD3 and SAC follow `tau` instead.
     target_keep: float = 0.2
+    # SHAC's own actor (Xu et al. 2022): a TanhNormal policy whose windows sample by reparameterisation, so the
+    # return's gradient reaches its scale too; actor.pt acts by tanh(loc). False: a deterministic tanh actor.
+    stochastic_actor: bool = False
     # DAgger ("dagger", hyperrl.agents.dagger): the actor regressed on the MPC's actions at the states it visits.
     beta_decay: float = 0.5  # iteration i acts with the teacher at rate beta_decay^(i-1): the first is all teacher
     teacher_horizon: int | None = None  # None: the system's MPC horizon (hyperrl.control.default_mpc)
@@ -137,6 +140,10 @@ class AgentConfig:
                 raise ValueError(f"agent.{name} must be a finite number >= 0 (a noise scale), got {value}")
         if int(self.policy_delay) < 1:
             raise ValueError(f"agent.policy_delay must be >= 1, got {self.policy_delay}")
+        if self.stochastic_actor and self.algorithm != "shac":
+            raise ValueError(
+                f"agent.stochastic_actor is SHAC's option; a {self.algorithm} agent's actor is fixed by its family"
+            )
 
 
 AGENTS: dict[str, AgentConfig] = {

@@ -252,6 +252,12 @@ class ShacAgent:
     loss: SHACLoss
     target_updater: SoftUpdate
 
+    @property
+    def window_actor(self) -> TensorDictModule:
+        """What acts in the training windows: the ``TanhNormal`` policy under ``stochastic_actor`` (sampling by
+        reparameterisation under :data:`~torchrl.envs.ExplorationType.RANDOM`), else ``actor`` itself."""
+        return self.actor.stochastic_actor if self.config.stochastic_actor else self.actor
+
     def optimizers(self) -> tuple[torch.optim.Optimizer, torch.optim.Optimizer]:
         """Adam for the actor and for the value critic, in the order checkpoints store them."""
         actor_params = list(self.loss.actor_network_params.flatten_keys().values())

@@ -24,6 +24,7 @@ from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from torchrl.envs import ExplorationType, set_exploration_type
 
 from hyperrl.agents.shac import ShacAgent, WindowStart, rollout_window
 from hyperrl.envs import ParametricEnv
@@ -97,7 +98,8 @@ def train_through_physics(
     try:
         while progress.episodes < protocol.total_episodes:
             window_start = time.perf_counter()
-            window = rollout_window(env, agent.actor, pieces.rows.start, config.window)
+            with set_exploration_type(ExplorationType.RANDOM):  # a stochastic actor samples; tanh(loc) evaluates
+                window = rollout_window(env, agent.window_actor, pieces.rows.start, config.window)
             progress.iteration += 1
             actor_loss = actor_step(agent, pieces.optimizers[0], window, progress)
             value_loss = fit_value(agent, pieces.optimizers[1], window)
