@@ -6,6 +6,6 @@ set -euo pipefail
 cd "$(dirname "$0")/../../../.."
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 python train.py +study=shac env=gyre_param protocol.total_episodes=1920 protocol.eval_every=320 -m
-python train.py +study=shac env=ks_param agent.window=128 protocol.total_episodes=768 protocol.eval_every=128 -m
+python train.py +study=shac env=ks_param protocol.total_episodes=768 protocol.eval_every=128 -m
 PYTHONPATH=examples/reaction_diffusion python train.py --config-dir examples/reaction_diffusion/conf \
     +study=shac env=reaction_diffusion seed=0,1,2 protocol.total_episodes=6400 protocol.eval_every=640 -m
