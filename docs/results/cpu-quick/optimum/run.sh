@@ -1,12 +1,14 @@
 #!/usr/bin/env bash
 # The optimum study's training runs, in stages (resumable at run granularity, one torch thread a run):
-#   bash docs/results/cpu-quick/optimum/run.sh [converged ...]
+#   bash docs/results/cpu-quick/optimum/run.sh [converged|dagger|diagnose ...]
 #   converged  sac (tuned: lr 1e-3) and hyperl_sac (its own rates) on ks_param for 768 episodes, and tuned sac
 #              (lr 1e-3, 400-300) on gyre_param for 1920 episodes: SHAC's frame budgets, seeds 0-2
+#   dagger     dagger and hyperl_dagger (conf/study/dagger.yaml): gyre_param and ks_param seeds 0-4, the example 0-2
+#   diagnose   the gyre's reach rates, cost split, failure classes and worst trajectories (diagnose.py: diagnosis/)
 set -euo pipefail
 cd "$(dirname "$0")/../../../.."
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
-STAGES=${*:-converged}
+STAGES=${*:-converged dagger diagnose}
 for stage in $STAGES; do
   case $stage in
     converged)
@@ -15,6 +17,13 @@ for stage in $STAGES; do
       python train.py +study=converged $KS agent=sac tune_lr=lr1e-3 -m
       python train.py +study=converged $KS agent=hyperl_sac -m
       python train.py +study=converged $GYRE agent=sac tune_lr=lr1e-3 tune_width=w400-300 -m ;;
-    *) echo "error: unknown stage $stage (converged)" >&2; exit 2 ;;
+    dagger)
+      python train.py +study=dagger env=gyre_param -m
+      python train.py +study=dagger env=ks_param -m
+      PYTHONPATH=examples/reaction_diffusion python train.py --config-dir examples/reaction_diffusion/conf \
+        +study=dagger env=reaction_diffusion seed=0,1,2 -m ;;
+    diagnose)
+      python docs/results/cpu-quick/optimum/diagnose.py ;;
+    *) echo "error: unknown stage $stage (converged, dagger, diagnose)" >&2; exit 2 ;;
   esac
 done
