@@ -316,7 +316,9 @@ def _plain(cfg) -> dict:
 def test_schemas_change_no_composed_value_of_any_yaml(tmp_path):
     plain_conf = _without_schemas(CONF, tmp_path / "conf")
     names = {group: sorted(p.stem for p in (CONF / group).glob("*.yaml")) for group in ("env", "agent", "protocol")}
-    combos = [(env, agent, "quick") for env in names["env"] for agent in names["agent"]]
+    # Each env beside one agent, and each agent under each protocol: a section's schema reads its own yaml only,
+    # so every env x agent pair would repeat these checks (and took two minutes).
+    combos = [(env, "hyperl", "quick") for env in names["env"]]
     combos += [("ks_param", agent, protocol) for agent in names["agent"] for protocol in names["protocol"]]
     studies = [f"+study={p.stem}" for p in (CONF / "study").glob("*.yaml")]
     cases = [[f"env={e}", f"agent={a}", f"protocol={p}"] for e, a, p in combos] + [[s] for s in studies]
@@ -352,13 +354,15 @@ def test_committed_runs_still_match_their_composed_config():
     configs = sorted(path for pattern in patterns for path in results.glob(pattern))
     if not configs:
         pytest.skip("no committed run folders")
+    composed: dict[tuple[str, ...], dict] = {}  # one composition per (env, agent, protocol, precision): seeds share it
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         for path in configs:
             previous = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
-            overrides = [f"env={previous['env']['name']}", f"agent={previous['agent']['name']}"]
-            overrides += [f"protocol={previous['protocol']['name']}", f"seed={previous['seed']}"]
-            overrides += [f"precision={previous.get('precision', 'fp32')}"]
-            assert same_run(previous, _plain(compose("config", overrides=overrides))), path
+            overrides = (f"env={previous['env']['name']}", f"agent={previous['agent']['name']}",
+                         f"protocol={previous['protocol']['name']}", f"precision={previous.get('precision', 'fp32')}")  # fmt: skip
+            if overrides not in composed:
+                composed[overrides] = _plain(compose("config", overrides=list(overrides)))
+            assert same_run(previous, {**composed[overrides], "seed": previous["seed"]}), path
 
 
 # ---------------------------------------------------------------------------- python -m hyperrl.report

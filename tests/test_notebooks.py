@@ -78,8 +78,9 @@ def test_notebook_runs_in_a_kernel(path, tmp_path):
     check_outputs(json.loads(copy.read_text()))
 
 
-# Not marked slow: each kernel test took under a minute (38 s results, 15 s systems_tour, 27 s this one, on 2 cores
-# beside a training study); the suite runs them by default.
+# Slow: it trains four smoke runs in the kernel (82 s on one core of a 2-core AMD EPYC beside two training runs), and
+# the default suite already runs results.ipynb in a kernel (test_notebook_runs_in_a_kernel).
+@pytest.mark.slow
 def test_results_notebook_without_committed_runs(tmp_path, monkeypatch):
     """A copy without the committed study: results.ipynb trains smoke runs, reports them, and says so."""
     monkeypatch.setenv("HYPERRL_RUNS", str(tmp_path / "no-runs"))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 import math
 from pathlib import Path
@@ -57,6 +58,9 @@ def test_comparison_rows_pair_untuned_with_untuned_and_tuned_with_tuned(monkeypa
         ("sac", "lr3e-4_w-own"): np.array([-40.0, -41, -42, -43, -44]),
     }
     monkeypatch.setattr(summary, "evaluation_scores", lambda env, agent, setting, own, runs: scores[(agent, setting)])
+    # 200 bootstrap samples instead of 2,000: the point estimates asserted below do not depend on them (a minute less)
+    for name in ("iqm_with_interval", "probability_of_improvement"):
+        monkeypatch.setattr(summary, name, functools.partial(getattr(summary, name), reps=200))
     chosen = [
         {"env": "gyre_param", "agent": a, "chosen": c, "own_setting": summary.OWN_SETTING[summary.FAMILY[a]]}
         for a, c in [("hyperl", "lr-own_w-own"), ("hyperl_sac", "lr-own_w-own"), ("td3", "lr1e-3_w400-300")]
