@@ -358,8 +358,9 @@ def test_committed_runs_still_match_their_composed_config():
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         for path in configs:
             previous = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
-            overrides = (f"env={previous['env']['name']}", f"agent={previous['agent']['name']}",
-                         f"protocol={previous['protocol']['name']}", f"precision={previous.get('precision', 'fp32')}")  # fmt: skip
+            env, agent, protocol = (previous[k]["name"] for k in ("env", "agent", "protocol"))
+            precision = previous.get("precision", "fp32")
+            overrides = (f"env={env}", f"agent={agent}", f"protocol={protocol}", f"precision={precision}")
             if overrides not in composed:
                 composed[overrides] = _plain(compose("config", overrides=list(overrides)))
             assert same_run(previous, {**composed[overrides], "seed": previous["seed"]}), path
