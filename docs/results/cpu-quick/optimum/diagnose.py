@@ -223,14 +223,13 @@ def plot_trajectories(results: dict, params: torch.Tensor, instances: list[int],
             ax = axes[row, col]
             draw_flow(ax, A, omega, eps)
             _, paths, lengths = results[(agent, "0")]
-            ax.plot(*mpc_paths[i, : mpc_lengths[i] + 1].T, color="k", lw=1.2, label=f"MPC ({mpc_lengths[i]} steps)")
-            reached = lengths[i] < paths.shape[1] - 1
-            label = f"{agent} ({lengths[i]} steps)" if reached else f"{agent} (never)"
-            ax.plot(*paths[i, : lengths[i] + 1].T, color="C3", lw=0.9, alpha=0.85, label=label)
-            ax.add_patch(plt.Circle((x_t, y_t), math.sqrt(tol), color="C2", alpha=0.6))
-            ax.plot(*paths[i, 0], "o", color="C0", ms=4)
+            ax.plot(*mpc_paths[i, : mpc_lengths[i] + 1].T, color="k", lw=1.2)
+            ax.plot(*paths[i, : lengths[i] + 1].T, color="C3", lw=0.9, alpha=0.85)
+            ax.add_patch(plt.Circle((x_t, y_t), math.sqrt(tol), color="C2", alpha=0.8, zorder=3))
+            ax.plot(*paths[i, 0], "o", color="C0", ms=4, zorder=3)
             ax.set(xlim=DOMAIN[0], ylim=DOMAIN[1], aspect="equal", xticks=[], yticks=[])
-            ax.legend(fontsize=6, loc="upper right", framealpha=0.8)
+            reached = f"{lengths[i]} steps" if lengths[i] < paths.shape[1] - 1 else "never reaches"
+            ax.set_title(f"{agent}: {reached}; MPC: {mpc_lengths[i]} steps", fontsize=7)
             if col == 0:
                 ax.set_ylabel(f"instance {i}\nA={A:.2f}, ω={omega:.2f}", fontsize=7)
     fig.suptitle("gyre_param, worst instances: each policy (seed 0, red) beside MPC (black); goal green, start blue")
