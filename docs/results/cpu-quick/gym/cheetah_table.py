@@ -68,9 +68,7 @@ def main() -> None:
         returns = ", ".join(f"{row['final'][s]:,.1f}" for s in seeds)
         updates = ", ".join(f"{u:,}" for u in sorted(row["updates"]))
         seconds = f"{min(row['seconds']):,.0f}–{max(row['seconds']):,.0f}"
-        ps = " | ".join(
-            "—" if agent == x else probability(finals.get(x, np.array([])), finals[agent]) for x in leaders
-        )
+        ps = " | ".join("—" if agent == x else probability(finals.get(x, np.array([])), finals[agent]) for x in leaders)
         print(f"| {agent} | {len(seeds)} | {interval(finals[agent])} | {ps} | {returns} | {updates} | {seconds} |")
     assert all(math.isfinite(v) for f in finals.values() for v in f)
 
