@@ -8,7 +8,7 @@ gradient update of its family. The SHAC agents, which learn through the physics,
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -21,6 +21,7 @@ from torchrl.objectives import SACLoss, SoftUpdate, TD3Loss, ValueEstimators
 import hyperrl.agents.sac as sac
 import hyperrl.agents.td3 as td3
 from hyperrl.agents.config import AgentConfig, agent_config
+from hyperrl.agents.optimizers import Optimizers
 from hyperrl.nets import (
     DeterministicPolicy,
     hyper_actor,
@@ -70,24 +71,6 @@ class ForeachSoftUpdate(SoftUpdate):
         torch._foreach_lerp_(*self._pairs, 1 - self.eps)
 
 
-@dataclass(frozen=True)
-class Optimizers:
-    """One optimiser per loss term of an agent, named as the terms of :meth:`Agent.policy_losses`.
-
-    Iterating yields them in the order checkpoints store them: actor, critic and, for SAC, alpha.
-    """
-
-    actor: torch.optim.Optimizer
-    critic: torch.optim.Optimizer
-    alpha: torch.optim.Optimizer | None = None  # SAC's entropy coefficient, log(alpha)
-
-    def __iter__(self) -> Iterator[torch.optim.Optimizer]:
-        return iter([opt for opt in (self.actor, self.critic, self.alpha) if opt is not None])
-
-    def __len__(self) -> int:
-        return 2 + (self.alpha is not None)
-
-
 @dataclass
 class Agent:
     """The pieces of an agent, ready for a TorchRL ``Collector`` and the update loop.
@@ -122,11 +105,11 @@ class Agent:
 
     def critic_loss(self, batch: TensorDictBase) -> torch.Tensor:
         """The twin critics' TD loss on ``batch`` (:func:`hyperrl.agents.td3.critic_loss` or SAC's)."""
-        return FAMILIES[self.config.algorithm].critic_loss(self, batch)
+        return FAMILIES[self.config.algorithm].critic_loss(self.loss, batch)
 
     def policy_losses(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
         """The losses of a policy step, keyed by the :class:`Optimizers` field that minimises each."""
-        return FAMILIES[self.config.algorithm].policy_losses(self, batch)
+        return FAMILIES[self.config.algorithm].policy_losses(self.loss, batch)
 
     def update(
         self, optimizers: Optimizers, batch: TensorDictBase, update_actor: bool
@@ -135,7 +118,7 @@ class Agent:
 
         Returns the detached critic and actor losses (``None`` without an actor step).
         """
-        return FAMILIES[self.config.algorithm].update(self, optimizers, batch, update_actor)
+        return FAMILIES[self.config.algorithm].update(self.loss, self.target_updater, optimizers, batch, update_actor)
 
 
 def _net_kwargs(cfg: AgentConfig) -> dict[str, Any]:

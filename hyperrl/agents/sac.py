@@ -6,19 +6,15 @@ entropy ``-dim(action)``; the actor and the entropy coefficient step with every 
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from torchrl.data import Bounded
-from torchrl.objectives import SACLoss
+from torchrl.objectives import SACLoss, SoftUpdate
 
 from hyperrl.agents.config import AgentConfig
+from hyperrl.agents.optimizers import Optimizers
 from hyperrl.agents.td3 import step
-
-if TYPE_CHECKING:
-    from hyperrl.agents.base import Agent, Optimizers
 
 __all__ = ["make_loss", "critic_loss", "policy_losses", "update"]
 
@@ -42,20 +38,20 @@ def make_loss(
     return exploration, loss
 
 
-def critic_loss(agent: Agent, batch: TensorDictBase) -> torch.Tensor:
+def critic_loss(loss_module: SACLoss, batch: TensorDictBase) -> torch.Tensor:
     """The twin soft critics' TD loss."""
-    return agent.loss.qvalue_v2_loss(batch)[0]
+    return loss_module.qvalue_v2_loss(batch)[0]
 
 
-def policy_losses(agent: Agent, batch: TensorDictBase) -> dict[str, torch.Tensor]:
+def policy_losses(loss_module: SACLoss, batch: TensorDictBase) -> dict[str, torch.Tensor]:
     """``actor`` and ``alpha``, the entropy coefficient's loss on the same sampled actions' log-probabilities
     (detached), as in ``SACLoss.forward``."""
-    actor_loss, metadata = agent.loss.actor_loss(batch)
-    return {"actor": actor_loss, "alpha": agent.loss.alpha_loss(metadata["log_prob"]).mean()}
+    actor_loss, metadata = loss_module.actor_loss(batch)
+    return {"actor": actor_loss, "alpha": loss_module.alpha_loss(metadata["log_prob"]).mean()}
 
 
 def update(
-    agent: Agent, optimizers: Optimizers, batch: TensorDictBase, update_actor: bool
+    loss_module: SACLoss, target_updater: SoftUpdate, optimizers: Optimizers, batch: TensorDictBase, update_actor: bool
 ) -> tuple[torch.Tensor, torch.Tensor | None]:
     """One critic step, then (``update_actor``: every call at ``policy_delay = 1``) one step of the actor, of
     log(alpha) and of the targets.
@@ -63,12 +59,12 @@ def update(
     The policy losses are computed after the critic step, as in CleanRL's SAC; they reach disjoint parameters.
     Returns the detached critic and actor losses (``None`` without an actor step).
     """
-    loss = critic_loss(agent, batch)
+    loss = critic_loss(loss_module, batch)
     step(optimizers.critic, loss)
     if not update_actor:
         return loss.detach(), None
-    terms = policy_losses(agent, batch)
+    terms = policy_losses(loss_module, batch)
     step(optimizers.actor, terms["actor"])
     step(optimizers.alpha, terms["alpha"])
-    agent.target_updater.step()
+    target_updater.step()
     return loss.detach(), terms["actor"].detach()

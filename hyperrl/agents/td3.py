@@ -7,20 +7,18 @@ target policy smoothing, the actor and the targets updated every ``policy_delay`
 from __future__ import annotations
 
 import copy
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.data import Bounded
 from torchrl.modules import AdditiveGaussianModule
-from torchrl.objectives import TD3Loss
+from torchrl.objectives import SoftUpdate, TD3Loss
 from torchrl.objectives.utils import distance_loss
 
 from hyperrl.agents.config import AgentConfig
-
-if TYPE_CHECKING:
-    from hyperrl.agents.base import Agent, Optimizers
+from hyperrl.agents.optimizers import Optimizers
 
 __all__ = ["ClampedGaussianNoise", "SingleCriticActorTD3Loss", "make_loss", "critic_loss", "policy_losses", "update"]
 
@@ -227,31 +225,31 @@ def make_loss(
     return exploration, loss
 
 
-def critic_loss(agent: Agent, batch: TensorDictBase) -> torch.Tensor:
+def critic_loss(loss_module: TD3Loss, batch: TensorDictBase) -> torch.Tensor:
     """The twin critics' TD loss: clipped double Q, with target policy smoothing."""
-    return agent.loss.value_loss(batch)[0]
+    return loss_module.value_loss(batch)[0]
 
 
-def policy_losses(agent: Agent, batch: TensorDictBase) -> dict[str, torch.Tensor]:
+def policy_losses(loss_module: TD3Loss, batch: TensorDictBase) -> dict[str, torch.Tensor]:
     """``actor``: minus the first critic's value of the actor's action."""
-    return {"actor": agent.loss.actor_loss(batch)[0]}
+    return {"actor": loss_module.actor_loss(batch)[0]}
 
 
 def update(
-    agent: Agent, optimizers: Optimizers, batch: TensorDictBase, update_actor: bool
+    loss_module: TD3Loss, target_updater: SoftUpdate, optimizers: Optimizers, batch: TensorDictBase, update_actor: bool
 ) -> tuple[torch.Tensor, torch.Tensor | None]:
     """One critic step and, if ``update_actor`` (every ``policy_delay``-th call), one actor step and the targets'.
 
     The actor's loss is computed after the critic step, as in Fujimoto et al.'s TD3. Returns the detached critic
     and actor losses (``None`` without an actor step).
     """
-    loss = critic_loss(agent, batch)
+    loss = critic_loss(loss_module, batch)
     step(optimizers.critic, loss)
     if not update_actor:
         return loss.detach(), None
-    actor_loss = policy_losses(agent, batch)["actor"]
+    actor_loss = policy_losses(loss_module, batch)["actor"]
     step(optimizers.actor, actor_loss)
-    agent.target_updater.step()
+    target_updater.step()
     return loss.detach(), actor_loss.detach()
 
 
