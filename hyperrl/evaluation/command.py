@@ -210,10 +210,10 @@ def _prepare(args) -> tuple[list[EvaluatedRun], tuple[GridAxis, ...], int]:
     return runs, axes, episodes  # type: ignore[return-value]
 
 
-def _maps_by_agent(runs: list[EvaluatedRun]) -> dict[str, np.ndarray]:
+def _maps_by_agent(runs: list[EvaluatedRun], key: str = "return_mean") -> dict[str, np.ndarray]:
     by_agent: dict[str, list[np.ndarray]] = defaultdict(list)
     for run in runs:
-        by_agent[run.agent].append(run.grid["return_mean"].numpy())
+        by_agent[run.agent].append(run.grid[key].numpy())
     return {agent: np.mean(maps, axis=0) for agent, maps in sorted(by_agent.items())}
 
 
@@ -274,7 +274,7 @@ def _map_figures(runs: list[EvaluatedRun], axes, values, box, out: Path, env_nam
         save_figure(fig, out / "maps" / f"{env_name}_{run.agent}_seed{run.seed}.png")
     means = _maps_by_agent(runs)
     seeds = Counter(run.agent for run in runs)
-    titled = {f"{agent} ({seeds[agent]} seed{'s' if seeds[agent] > 1 else ''})": m for agent, m in means.items()}
+    titled = {_seeds_label(agent, seeds[agent]): m for agent, m in means.items()}
     save_figure(
         map_grid_figure(
             titled, axis_1, axis_2, dict.fromkeys(titled, box), suptitle=f"{env_name}: mean over seeds of the return"
@@ -282,10 +282,7 @@ def _map_figures(runs: list[EvaluatedRun], axes, values, box, out: Path, env_nam
         out / f"mean_maps_{env_name}.png",
     )
     if resolve_system(runs[0].env_cfg.get("system")).terminates:
-        by_agent: dict[str, list[np.ndarray]] = defaultdict(list)
-        for run in runs:
-            by_agent[_seeds_label(run.agent, seeds[run.agent])].append(run.grid["reach_rate"].numpy())
-        reach = {title: np.mean(maps, axis=0) for title, maps in sorted(by_agent.items())}
+        reach = {_seeds_label(agent, seeds[agent]): m for agent, m in _maps_by_agent(runs, "reach_rate").items()}
         save_figure(
             map_grid_figure(
                 reach, axis_1, axis_2, dict.fromkeys(reach, box), label="reach rate",

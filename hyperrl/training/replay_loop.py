@@ -153,12 +153,11 @@ def store(run: TrainingRun, pieces: Pieces, data: TensorDictBase) -> NewEpisodes
         torch.cat([nxt["reward"], nxt["state_cost"], nxt["action_cost"]], dim=-1),
         nxt["done"].squeeze(-1),
     )
-    frames_before, protocol, steps = progress.frames - data.numel(), run.protocol, pieces.env.max_steps
-    budget = None
-    if protocol.budget != "episodes":
-        budget = (protocol.spent(progress.episodes, frames_before, steps), protocol.spent(0, progress.frames, steps))
-    episodes = NewEpisodes(sums, lengths, first=progress.episodes, frames_before=frames_before, budget=budget)
+    frames_before, steps = progress.frames - data.numel(), pieces.env.max_steps
+    episodes = NewEpisodes(sums, lengths, first=progress.episodes, frames_before=frames_before)
     progress.episodes += episodes.count
+    spent = run.protocol.spent
+    episodes.budget = (spent(episodes.first, frames_before, steps), spent(progress.episodes, progress.frames, steps))
     return episodes
 
 
