@@ -4,7 +4,7 @@ Reads the finished runs' ``summary.json`` at both budgets (``runs/cheetah_param/
 per frame, and ``runs-1upf/cheetah_param/...``, 1 update per frame) and the SB3 peer rows (``sb3/sb3_peer.csv``,
 from ``benchmarks/sb3_peer.py --env cheetah_param --study gym_cheetah``, 0.25), and prints one markdown table per
 budget, a row per agent: the final evaluation's IQM with rliable's 95% interval (none from fewer than 3 seeds),
-P(hyperl > agent), P(td3 > agent) and P(td3_nomu > agent) with theirs, each seed's final return, and the updates
+P(x > agent) for x in hyperl, hyperl_nomu, td3 and td3_nomu with theirs, each seed's final return, and the updates
 and seconds of a run. It also draws ``curves_cheetah_param_budgets.png``: each agent's evaluation return against
 frames, every seed, both budgets in one panel.
 """
@@ -64,7 +64,7 @@ def probability(x: np.ndarray, y: np.ndarray) -> str:
 
 def print_table(table: dict[str, dict]) -> None:
     finals = {agent: np.array([row["final"][s] for s in sorted(row["final"])]) for agent, row in table.items()}
-    leaders = ("hyperl", "td3", "td3_nomu")
+    leaders = ("hyperl", "hyperl_nomu", "td3", "td3_nomu")
     print("| agent | seeds | final IQM [95% CI] | " + " | ".join(f"P({x} > agent)" for x in leaders)
           + " | final returns by seed | updates per run | seconds per run |")  # fmt: skip
     print("|---|---:|---|" + "---|" * len(leaders) + "---|---:|---:|")
