@@ -1,0 +1,79 @@
+"""The SHAC study's variants against its rows: ``python docs/results/cpu-quick/shac/variants.py``.
+
+The study's runs (``runs/``) were made with the target value net keeping 0.8 of itself at each update (TorchRL's
+``SoftUpdate(tau=0.2)``). The variants are the same commands with SHAC's own rate, ``target_keep`` 0.2 (the
+default now), in ``rerun/runs/``, and with it a stochastic reparameterised actor (``agent.stochastic_actor=true``)
+in ``stochastic/runs/``. Per task and agent it prints the final evaluation's IQM with rliable's 95% interval for
+the study and each variant, and P(variant > study) with its interval; where ``<variant>/optimal-control/<env>/``
+holds ``python -m hyperrl.control``'s ``oc_gap.csv``, also the cost against MPC's on the 32 shared instances and
+the reach rate, beside the study's (``optimal-control/<env>/``).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from hyperrl.report.statistics import MIN_SEEDS, iqm_with_interval, probability_of_improvement
+
+HERE = Path(__file__).resolve().parent
+VARIANTS = {"rerun": "target_keep 0.2", "stochastic": "target_keep 0.2, stochastic actor"}
+STUDY = "target_keep 0.8 (the study)"
+
+
+def finals(runs: Path) -> dict[tuple[str, str], dict[int, float]]:
+    """(env, agent) -> seed -> final evaluation return, of the finished runs below ``runs``."""
+    table: dict[tuple[str, str], dict[int, float]] = defaultdict(dict)
+    for path in sorted(runs.glob("*/*/seed*/summary.json")):
+        summary = json.loads(path.read_text())
+        table[(summary["env"], summary["agent"])][summary["seed"]] = summary["final_eval_return"]
+    return table
+
+
+def gap(folder: Path, env: str, agent: str) -> str:
+    """Cost / MPC's (mean ± std over seeds) and the reach rate on the 32 instances, or '—' without a gap run."""
+    path = folder / "optimal-control" / env / "oc_gap.csv"
+    if not path.exists():
+        return "— | —"
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    mpc = next(float(r["return_mean"]) for r in rows if r["agent"] == "mpc")
+    mine = [r for r in rows if r["agent"] == agent]
+    ratio = np.array([float(r["return_mean"]) for r in mine]) / mpc
+    reach = [float(r["reach_rate"]) for r in mine if r.get("reach_rate")]
+    reached = f"{np.mean(reach):.0%}" if reach else "—"
+    return f"{ratio.mean():.2f} ± {ratio.std():.2f} | {reached}"
+
+
+def interval(scores: np.ndarray) -> str:
+    if scores.size < MIN_SEEDS:
+        return f"{scores.mean():.1f} (fewer than 3 seeds)"
+    iqm, low, high = iqm_with_interval(scores)
+    return f"{iqm:.1f} [{low:.1f}, {high:.1f}]"
+
+
+def main() -> None:
+    study = finals(HERE / "runs")
+    columns = ("task", "agent", "target net, actor", "seeds", "final IQM [95% CI]", "P(variant > study)",
+               "cost / MPC's", "reach")  # fmt: skip
+    print("| " + " | ".join(columns) + " |\n|---|---|---|---:|---|---|---:|---:|")
+    for name, label in VARIANTS.items():
+        for (env, agent), seeds in sorted(finals(HERE / name / "runs").items()):
+            base = study[(env, agent)]
+            old = np.array([base[s] for s in sorted(base)])
+            new = np.array([seeds[s] for s in sorted(seeds)])
+            p = "—"
+            if min(old.size, new.size) >= MIN_SEEDS:
+                pi = probability_of_improvement(new, old)
+                p = f"{pi[0]:.2f} [{pi[1]:.2f}, {pi[2]:.2f}]"
+            for folder, what, scores, better in ((HERE, STUDY, old, "—"), (HERE / name, label, new, p)):
+                print(f"| {env} | {agent} | {what} | {scores.size} | {interval(scores)} | {better} | "
+                      f"{gap(folder, env, agent)} |")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
