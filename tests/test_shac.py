@@ -246,14 +246,16 @@ STUDY = ROOT / "docs" / "results" / "cpu-quick" / "shac"
 
 
 def study_overrides(env: str) -> list[str]:
-    """The overrides of ``run.sh``'s command line for ``env``, without the sweep's values (``-m``, ``seed=0,1,2``)."""
-    script = (STUDY / "run.sh").read_text().replace("\\\n", " ")
-    line = next(line for line in script.splitlines() if "+study=shac" in line and f"env={env}" in line)
-    words = shlex.split(line)
-    words = words[words.index("train.py") + 1 :]
-    overrides = [word for word in words if "=" in word and not word.startswith("seed=")]
-    if "--config-dir" in words:  # the example's configs: the same search path, for compose
-        overrides.append(f"hydra.searchpath=[file://{ROOT / words[words.index('--config-dir') + 1]}]")
+    """The overrides of ``run.sh``'s ``study`` stage for ``env``, without the sweep's values (``seed=0,1,2``)."""
+    script = (STUDY / "run.sh").read_text()
+    variable = {"gyre_param": "GYRE", "ks_param": "KS", "reaction_diffusion": "EXAMPLE"}[env]
+    line = next(line for line in script.splitlines() if line.startswith(f"{variable}="))
+    stage = next(line for line in script.splitlines() if line.strip().startswith("study)"))
+    (value,) = shlex.split(line.split("=", 1)[1])  # NAME="words": the words
+    words = value.split() + shlex.split(stage)[2:-1]  # and the study stage's, after "study) every_system"
+    overrides = ["+study=shac"] + [word for word in words if "=" in word and not word.startswith("seed=")]
+    if env == "reaction_diffusion":  # the example's configs (run.sh's --config-dir): the same search path
+        overrides.append(f"hydra.searchpath=[file://{ROOT / 'examples' / 'reaction_diffusion' / 'conf'}]")
     return overrides
 
 
@@ -262,15 +264,15 @@ def test_the_committed_shac_runs_keep_their_windows_under_the_systems_default(mo
     """``window: null`` resolves to the number those runs recorded (16, or 128 on KS): no run differs by its window.
 
     The one key that may differ is ``agent.tau``: the study's runs were made with SoftUpdate(tau=0.2), i.e.
-    keeping 0.8 of the target, before ``target_keep`` (SHAC's 0.2) replaced it; until it is re-run, that is
-    the difference ``resume=auto`` names.
+    keeping 0.8 of the target, before ``target_keep`` replaced it. ``run.sh``'s study stage names that rate,
+    ``agent.target_keep=0.8``; the old key is the difference ``resume=auto`` names.
     """
     monkeypatch.syspath_prepend(str(ROOT / "examples" / "reaction_diffusion"))
     folders = sorted((STUDY / "runs").glob("*/*/seed*"))
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         for folder in folders:
             env, agent, seed = folder.parts[-3], folder.parts[-2], folder.name.removeprefix("seed")
-            cfg = compose("config", overrides=["+study=shac", *study_overrides(env), f"agent={agent}", f"seed={seed}"])
+            cfg = compose("config", overrides=[*study_overrides(env), f"agent={agent}", f"seed={seed}"])
             current = prepare_run(cfg, folder.parent / "not-a-run").config
             differences = config_differences(recorded_config(folder), current)
             assert all(d.startswith("agent.tau: 0.2 in the run, 0.005 now") for d in differences), (folder, differences)

@@ -2,7 +2,9 @@
 # The SHAC study: shac and hyperl_shac, 5 seeds on gyre_param and ks_param, 3 on the reaction-diffusion example.
 # One run at a time, one torch thread; re-running skips finished runs and resumes interrupted ones.
 #   bash docs/results/cpu-quick/shac/run.sh [study|rerun|stochastic ...]   (default: study)
-#   study       runs/: the study's rows, made with the target net keeping 0.8 of itself (agent.target_keep=0.8)
+#   study       runs/: the study's rows, made with the target net keeping 0.8 of itself (agent.target_keep=0.8).
+#               Those runs record the rate under its old key (agent.tau: 0.2), so over them resume=auto refuses
+#               in one line; the stage reproduces them into an empty runs/.
 #   rerun       rerun/runs/: the same at SHAC's target rate, target_keep 0.2 (the default)
 #   stochastic  stochastic/runs/: gyre_param at target_keep 0.2 with a stochastic actor (agent.stochastic_actor=true)
 # python docs/results/cpu-quick/shac/variants.py compares the variants with the study.
