@@ -1,12 +1,12 @@
 """The SHAC study's variants against its rows: ``python docs/results/cpu-quick/shac/variants.py``.
 
 The study's runs (``runs/``) were made with the target value net keeping 0.8 of itself at each update (TorchRL's
-``SoftUpdate(tau=0.2)``). The variants are the same commands with SHAC's own rate, ``target_keep`` 0.2 (the
-default now), in ``rerun/runs/``, and with it a stochastic reparameterised actor (``agent.stochastic_actor=true``)
-in ``stochastic/runs/``. Per task and agent it prints the final evaluation's IQM with rliable's 95% interval for
-the study and each variant, and P(variant > study) with its interval; where ``<variant>/optimal-control/<env>/``
-holds ``python -m hyperrl.control``'s ``oc_gap.csv``, also the cost against MPC's on the 32 shared instances and
-the reach rate, beside the study's (``optimal-control/<env>/``).
+``SoftUpdate(tau=0.2)``). The variants, each against the one it changes: the same commands with SHAC's own rate,
+``target_keep`` 0.2 (the default now), in ``rerun/runs/``, against the study; and with that rate a stochastic
+reparameterised actor (``agent.stochastic_actor=true``) in ``stochastic/runs/``, against ``rerun/``. Per task and
+agent it prints the final evaluation's IQM with rliable's 95% interval for both, and P(variant > baseline) with
+its interval; where a folder's ``optimal-control/<env>/`` holds ``python -m hyperrl.control``'s ``oc_gap.csv``,
+also the cost against MPC's on the 32 shared instances and the reach rate.
 """
 
 from __future__ import annotations
@@ -21,8 +21,12 @@ import numpy as np
 from hyperrl.report.statistics import MIN_SEEDS, iqm_with_interval, probability_of_improvement
 
 HERE = Path(__file__).resolve().parent
-VARIANTS = {"rerun": "target_keep 0.2", "stochastic": "target_keep 0.2, stochastic actor"}
-STUDY = "target_keep 0.8 (the study)"
+LABELS = {
+    "": "target_keep 0.8 (the study)",
+    "rerun": "target_keep 0.2",
+    "stochastic": "target_keep 0.2, stochastic actor",
+}
+VARIANTS = {"rerun": "", "stochastic": "rerun"}  # variant folder -> the folder it is compared with ("": the study)
 
 
 def finals(runs: Path) -> dict[tuple[str, str], dict[int, float]]:
@@ -57,20 +61,23 @@ def interval(scores: np.ndarray) -> str:
 
 
 def main() -> None:
-    study = finals(HERE / "runs")
-    columns = ("task", "agent", "target net, actor", "seeds", "final IQM [95% CI]", "P(variant > study)",
+    columns = ("task", "agent", "target net, actor", "seeds", "final IQM [95% CI]", "P(variant > baseline)",
                "cost / MPC's", "reach")  # fmt: skip
     print("| " + " | ".join(columns) + " |\n|---|---|---|---:|---|---|---:|---:|")
-    for name, label in VARIANTS.items():
+    for name, baseline in VARIANTS.items():
+        before = finals(HERE / baseline / "runs")
         for (env, agent), seeds in sorted(finals(HERE / name / "runs").items()):
-            base = study[(env, agent)]
+            base = before[(env, agent)]
             old = np.array([base[s] for s in sorted(base)])
             new = np.array([seeds[s] for s in sorted(seeds)])
             p = "—"
             if min(old.size, new.size) >= MIN_SEEDS:
                 pi = probability_of_improvement(new, old)
                 p = f"{pi[0]:.2f} [{pi[1]:.2f}, {pi[2]:.2f}]"
-            for folder, what, scores, better in ((HERE, STUDY, old, "—"), (HERE / name, label, new, p)):
+            for folder, what, scores, better in (
+                (HERE / baseline, LABELS[baseline], old, "—"),
+                (HERE / name, LABELS[name], new, p),
+            ):
                 print(f"| {env} | {agent} | {what} | {scores.size} | {interval(scores)} | {better} | "
                       f"{gap(folder, env, agent)} |")  # fmt: skip
 
