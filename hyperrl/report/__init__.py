@@ -44,7 +44,9 @@ from hyperrl.report.statistics import (
     DEFAULT_REPS,
     DEFAULT_SEED,
     MIN_SEEDS,
+    improvement_text,
     iqm,
+    iqm_text,
     iqm_with_interval,
     probability_of_improvement,
 )
@@ -88,4 +90,6 @@ __all__ = [
     "MIN_SEEDS",
     "FEW_SEEDS",
     "iqm",
+    "iqm_text",
+    "improvement_text",
 ]

@@ -16,7 +16,16 @@ from contextlib import contextmanager
 
 import numpy as np
 
-__all__ = ["DEFAULT_REPS", "DEFAULT_SEED", "MIN_SEEDS", "iqm", "iqm_with_interval", "probability_of_improvement"]
+__all__ = [
+    "DEFAULT_REPS",
+    "DEFAULT_SEED",
+    "MIN_SEEDS",
+    "iqm",
+    "iqm_with_interval",
+    "probability_of_improvement",
+    "iqm_text",
+    "improvement_text",
+]
 
 DEFAULT_REPS = 2000
 
@@ -113,3 +122,33 @@ def probability_of_improvement(
             random_state=random_state,
         )
     return float(point["pair"][0]), float(interval["pair"][0, 0]), float(interval["pair"][1, 0])
+
+
+def iqm_text(scores: np.ndarray, spec: str = ".1f", key: str = "") -> str:
+    """``IQM [low, high]`` of ``scores`` (one per seed) in the format ``spec``; below :data:`MIN_SEEDS`, their mean.
+
+    Example:
+        >>> iqm_text(np.array([-120.0, -100.0]))
+        '-110.0 (fewer than 3 seeds)'
+        >>> iqm_text(np.array([1200.0, 1500.0, 900.0]), spec=",.0f").split(" [")[0]
+        '1,200'
+    """
+    scores = np.asarray(scores, dtype=float)
+    if np.count_nonzero(~np.isnan(scores)) < MIN_SEEDS:
+        return f"{np.nanmean(scores):{spec}} (fewer than {MIN_SEEDS} seeds)" if scores.size else "—"
+    point, low, high = iqm_with_interval(scores, key=key)
+    return f"{point:{spec}} [{low:{spec}}, {high:{spec}}]"
+
+
+def improvement_text(scores_x: np.ndarray, scores_y: np.ndarray, key: str = "") -> str:
+    """``P(X > Y) [low, high]`` to two digits, or ``—`` when X or Y has fewer than :data:`MIN_SEEDS` seeds.
+
+    Example:
+        >>> improvement_text(np.array([3.0, 4.0, 5.0]), np.array([1.0, 2.0]))
+        '—'
+    """
+    x, y = np.asarray(scores_x, dtype=float), np.asarray(scores_y, dtype=float)
+    if min(np.count_nonzero(~np.isnan(x)), np.count_nonzero(~np.isnan(y))) < MIN_SEEDS:
+        return "—"
+    point, low, high = probability_of_improvement(x, y, key=key)
+    return f"{point:.2f} [{low:.2f}, {high:.2f}]"

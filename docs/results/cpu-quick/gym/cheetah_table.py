@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from hyperrl.common.files import save_figure
-from hyperrl.report.statistics import MIN_SEEDS, iqm_with_interval, probability_of_improvement
+from hyperrl.report.statistics import improvement_text, iqm_text
 
 HERE = Path(__file__).resolve().parent
 
@@ -48,20 +48,6 @@ def scores(runs: str) -> dict[str, dict]:
     return table
 
 
-def interval(values: np.ndarray) -> str:
-    if len(values) < MIN_SEEDS:
-        return "— (fewer than 3 seeds)"
-    iqm, low, high = iqm_with_interval(values)
-    return f"{iqm:,.0f} [{low:,.0f}, {high:,.0f}]"
-
-
-def probability(x: np.ndarray, y: np.ndarray) -> str:
-    if len(x) < MIN_SEEDS or len(y) < MIN_SEEDS:
-        return "—"
-    p, low, high = probability_of_improvement(x, y)
-    return f"{p:.2f} [{low:.2f}, {high:.2f}]"
-
-
 def print_table(table: dict[str, dict]) -> None:
     finals = {agent: np.array([row["final"][s] for s in sorted(row["final"])]) for agent, row in table.items()}
     leaders = ("hyperl", "hyperl_nomu", "td3", "td3_nomu")
@@ -73,8 +59,9 @@ def print_table(table: dict[str, dict]) -> None:
         returns = ", ".join(f"{row['final'][s]:,.1f}" for s in seeds)
         updates = ", ".join(f"{u:,}" for u in sorted(row["updates"]))
         seconds = f"{min(row['seconds']):,.0f}–{max(row['seconds']):,.0f}"
-        ps = " | ".join("—" if agent == x else probability(finals.get(x, np.array([])), finals[agent]) for x in leaders)
-        print(f"| {agent} | {len(seeds)} | {interval(finals[agent])} | {ps} | {returns} | {updates} | {seconds} |")
+        ps = " | ".join("—" if agent == x else improvement_text(finals.get(x, []), finals[agent]) for x in leaders)
+        final = iqm_text(finals[agent], spec=",.0f")
+        print(f"| {agent} | {len(seeds)} | {final} | {ps} | {returns} | {updates} | {seconds} |")
     assert all(math.isfinite(v) for f in finals.values() for v in f)
 
 

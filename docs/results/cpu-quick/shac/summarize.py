@@ -31,7 +31,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import NullFormatter  # noqa: E402
 
-from hyperrl.report.statistics import MIN_SEEDS, iqm_with_interval, probability_of_improvement  # noqa: E402
+from hyperrl.report.statistics import MIN_SEEDS, improvement_text, iqm_with_interval  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 QUICK = HERE.parent
@@ -93,17 +93,16 @@ def final_rows(env: str, runs: dict[str, list[dict]]) -> list[dict]:
         scores = finals[agent]
         iqm, low, high = iqm_with_interval(scores, key=f"{env}/{agent}") if scores.size >= MIN_SEEDS else (
             float(np.mean(scores)), math.nan, math.nan)  # fmt: skip
-        p = ("—",)
-        if agent != "hyperl_shac" and "hyperl_shac" in finals and min(scores.size, finals["hyperl_shac"].size) >= 3:
-            pi = probability_of_improvement(finals["hyperl_shac"], scores, key=f"{env}/hyperl_shac>{agent}")
-            p = (f"{pi[0]:.2f} [{pi[1]:.2f}, {pi[2]:.2f}]",)
+        p = "—"
+        if agent != "hyperl_shac" and "hyperl_shac" in finals:
+            p = improvement_text(finals["hyperl_shac"], scores, key=f"{env}/hyperl_shac>{agent}")
         rows.append({
             "env": env, "agent": agent, "seeds": scores.size, "final_iqm": round(iqm, 2),
             "ci_low": round(low, 2), "ci_high": round(high, 2),
             "frames": int(np.median([s["summary"]["frames"] for s in seeds])),
             "seconds": round(float(np.median([s["summary"]["seconds"] for s in seeds])), 1),
             "machine": (seeds[0]["summary"].get("machine") or {}).get("cpu", "not recorded"),
-            "P(hyperl_shac > agent)": p[0],
+            "P(hyperl_shac > agent)": p,
         })  # fmt: skip
     return rows
 

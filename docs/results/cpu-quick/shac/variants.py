@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hyperrl.report.statistics import MIN_SEEDS, iqm_with_interval, probability_of_improvement
+from hyperrl.report.statistics import improvement_text, iqm_text
 
 HERE = Path(__file__).resolve().parent
 LABELS = {
@@ -53,13 +53,6 @@ def gap(folder: Path, env: str, agent: str) -> str:
     return f"{ratio.mean():.2f} ± {ratio.std():.2f} | {reached}"
 
 
-def interval(scores: np.ndarray) -> str:
-    if scores.size < MIN_SEEDS:
-        return f"{scores.mean():.1f} (fewer than 3 seeds)"
-    iqm, low, high = iqm_with_interval(scores)
-    return f"{iqm:.1f} [{low:.1f}, {high:.1f}]"
-
-
 def main() -> None:
     columns = ("task", "agent", "target net, actor", "seeds", "final IQM [95% CI]", "P(variant > baseline)",
                "cost / MPC's", "reach")  # fmt: skip
@@ -70,15 +63,11 @@ def main() -> None:
             base = before[(env, agent)]
             old = np.array([base[s] for s in sorted(base)])
             new = np.array([seeds[s] for s in sorted(seeds)])
-            p = "—"
-            if min(old.size, new.size) >= MIN_SEEDS:
-                pi = probability_of_improvement(new, old)
-                p = f"{pi[0]:.2f} [{pi[1]:.2f}, {pi[2]:.2f}]"
             for folder, what, scores, better in (
                 (HERE / baseline, LABELS[baseline], old, "—"),
-                (HERE / name, LABELS[name], new, p),
+                (HERE / name, LABELS[name], new, improvement_text(new, old)),
             ):
-                print(f"| {env} | {agent} | {what} | {scores.size} | {interval(scores)} | {better} | "
+                print(f"| {env} | {agent} | {what} | {scores.size} | {iqm_text(scores)} | {better} | "
                       f"{gap(folder, env, agent)} |")  # fmt: skip
 
 
