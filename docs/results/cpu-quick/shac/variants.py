@@ -6,7 +6,8 @@ The study's runs (``runs/``) were made with the target value net keeping 0.8 of 
 reparameterised actor (``agent.stochastic_actor=true``) in ``stochastic/runs/``, against ``rerun/``. Per task and
 agent it prints the final evaluation's IQM with rliable's 95% interval for both, and P(variant > baseline) with
 its interval; where a folder's ``optimal-control/<env>/`` holds ``python -m hyperrl.control``'s ``oc_gap.csv``,
-also the cost against MPC's on the 32 shared instances and the reach rate.
+also the cost against MPC's on the 32 shared instances and the reach rate (for the example, against LQR's inside
+its range, from ``lqr-gap/gap_summary.csv``).
 """
 
 from __future__ import annotations
@@ -39,12 +40,16 @@ def finals(runs: Path) -> dict[tuple[str, str], dict[int, float]]:
 
 
 def gap(folder: Path, env: str, agent: str) -> str:
-    """Cost / MPC's (mean ± std over seeds) and the reach rate on the 32 instances, or '—' without a gap run."""
+    """Cost / the optimum's and the reach rate: MPC's on the gyre's and KS's 32 instances (``optimal-control/``), the
+    exact LQR's inside the example's range (``lqr-gap/``); '—' where the folder has no such run."""
+    if env == "reaction_diffusion":
+        path = folder / "lqr-gap" / "gap_summary.csv"
+        rows = [r for r in read_csv(path) if r["agent"] == agent and r["cells"] == "inside"] if path.exists() else []
+        return f"{float(rows[0]['cost_ratio_mean']):.2f} (LQR's) | —" if rows else "— | —"
     path = folder / "optimal-control" / env / "oc_gap.csv"
     if not path.exists():
         return "— | —"
-    with open(path, newline="") as fh:
-        rows = list(csv.DictReader(fh))
+    rows = read_csv(path)
     mpc = next(float(r["return_mean"]) for r in rows if r["agent"] == "mpc")
     mine = [r for r in rows if r["agent"] == agent]
     ratio = np.array([float(r["return_mean"]) for r in mine]) / mpc
@@ -53,9 +58,14 @@ def gap(folder: Path, env: str, agent: str) -> str:
     return f"{ratio.mean():.2f} ± {ratio.std():.2f} | {reached}"
 
 
+def read_csv(path: Path) -> list[dict]:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
 def main() -> None:
     columns = ("task", "agent", "target net, actor", "seeds", "final IQM [95% CI]", "P(variant > baseline)",
-               "cost / MPC's", "reach")  # fmt: skip
+               "cost / MPC's (the example: LQR's)", "reach")  # fmt: skip
     print("| " + " | ".join(columns) + " |\n|---|---|---|---:|---|---|---:|---:|")
     for name, baseline in VARIANTS.items():
         before = finals(HERE / baseline / "runs")
