@@ -1,0 +1,77 @@
+"""Does a longer regression fit the teacher better? ``python .../optimum/dagger/refit.py RUN --out DIR``.
+
+A DAgger run's ``checkpoint.pt`` holds its aggregated data set (every labelled state of its 200 episodes). This
+fits a fresh actor of the run's agent, from the run's seed, to that data set for each budget of ``--updates``
+Adam steps (the run's batch size and rate; 10% of the states held out), and writes ``DIR/updates<N>.pt``, an
+``actor.pt`` that ``python -m hyperrl.control DIR/updates<N>.pt ...`` evaluates on the MPC's instances. It prints
+the training and held-out loss per budget, beside the run's own last loss.
+
+It is behaviour cloning on the states the run's DAgger iterations visited, not a DAgger run: it says whether the
+regression or the data limits the imitation. ``checkpoint.pt`` is not committed (it holds the replay data); a
+run re-made with ``python train.py +study=dagger ...`` has it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+import torch
+import yaml
+from tqdm import tqdm
+
+from hyperrl.agents.dagger import TEACHER_ACTION, build_dagger_agent
+from hyperrl.agents.policy import policy_record, save_policy
+from hyperrl.envs.factory import make_env
+from hyperrl.training.collection import make_replay_buffer
+from hyperrl.training.persistence import load_checkpoint
+
+KEYS = ("observation", "params", TEACHER_ACTION)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run", help="a finished DAgger run folder with its checkpoint.pt")
+    parser.add_argument("--out", required=True)
+    parser.add_argument("--updates", type=int, nargs="+", default=[10_000, 50_000, 200_000])
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    run, out = Path(args.run), Path(args.out)
+    config = yaml.safe_load((run / "config.yaml").read_text())
+    checkpoint = load_checkpoint(run / "checkpoint.pt")
+    protocol = config["protocol"]
+    data = aggregated_data(checkpoint, protocol["buffer_size"])
+    held_out = torch.randperm(len(data), generator=torch.Generator().manual_seed(0))[: len(data) // 10]
+    train = torch.ones(len(data), dtype=torch.bool)
+    train[held_out] = False
+    env = make_env(config["env"], batch_size=1, seed=0)
+    out.mkdir(parents=True, exist_ok=True)
+    with open(run / "metrics.csv", newline="") as fh:
+        last_loss = [r["actor_loss"] for r in csv.DictReader(fh)][-1]
+    print(f"{run}: {len(data)} labelled states; the run's last regression loss {float(last_loss):.4f}")
+    for updates in args.updates:
+        torch.manual_seed(int(config["seed"]))
+        agent = build_dagger_agent(config["agent"]["name"], env, config["agent"])
+        (optimizer,) = agent.optimizers()
+        batch = int(protocol["batch_size"])
+        train_rows = data[train]
+        for _ in tqdm(range(updates), desc=f"{updates} updates", leave=False):
+            agent.update(optimizer, train_rows[torch.randint(len(train_rows), (batch,))])
+        with torch.no_grad():
+            losses = [float(agent.loss(data[rows])["loss_actor"]) for rows in (train, ~train)]
+        record = policy_record(agent.name, agent.config, agent.actor, (env.obs_dim, env.params_dim, env.action_dim),
+                               config["env"], seed=int(config["seed"]), refit_updates=updates)  # fmt: skip
+        save_policy(record, out / f"updates{updates}.pt")
+        print(f"{updates} updates: training loss {losses[0]:.4f}, held-out loss {losses[1]:.4f}")
+
+
+def aggregated_data(checkpoint: dict, size: int):
+    """The run's aggregated data set: its replay buffer's stored states, as one TensorDict."""
+    buffer = make_replay_buffer(size, 1, torch.device("cpu"))
+    buffer.load_state_dict(checkpoint["buffer"]["replay"])
+    return buffer[: len(buffer)].select(*KEYS)
+
+
+if __name__ == "__main__":
+    main()
