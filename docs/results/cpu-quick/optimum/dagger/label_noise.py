@@ -72,8 +72,10 @@ def main() -> None:
           f"{sum(t.plans for t in teachers)} plans in {sum(t.cpu_seconds for t in teachers):.0f} CPU s)")  # fmt: skip
     print(f"label variance (the regression's floor): {floor:.4f}")
     print(f"learner's squared distance to the labels: {fit:.4f}")
-    print(f"labels more than 90 degrees apart: {(cosine < 0).float().mean():.1%}; "
-          f"median angle between them: {math.degrees(float(cosine.clamp(-1, 1).acos().median())):.0f} degrees")
+    print(
+        f"labels more than 90 degrees apart: {(cosine < 0).float().mean():.1%}; "
+        f"median angle between them: {math.degrees(float(cosine.clamp(-1, 1).acos().median())):.0f} degrees"
+    )
 
 
 def _env_keywords(config: dict) -> dict:

@@ -1,10 +1,10 @@
 """Does a longer regression fit the teacher better? ``python .../optimum/dagger/refit.py RUN --out DIR``.
 
 A DAgger run's ``checkpoint.pt`` holds its aggregated data set (every labelled state of its 200 episodes). This
-fits a fresh actor of the run's agent, from the run's seed, to that data set for each budget of ``--updates``
-Adam steps (the run's batch size and rate; 10% of the states held out), and writes ``DIR/updates<N>.pt``, an
-``actor.pt`` that ``python -m hyperrl.control DIR/updates<N>.pt ...`` evaluates on the MPC's instances. It prints
-the training and held-out loss per budget, beside the run's own last loss.
+fits a fresh actor of the run's agent (or ``--agent``), from the run's seed, to that data set for each budget of
+``--updates`` Adam steps (the run's batch size and rate; 10% of the states held out), and writes
+``DIR/<agent>_updates<N>.pt``, an ``actor.pt`` that ``python -m hyperrl.control`` evaluates on the MPC's
+instances. It prints the training and held-out loss per budget, beside the run's own last loss.
 
 It is behaviour cloning on the states the run's DAgger iterations visited, not a DAgger run: it says whether the
 regression or the data limits the imitation. ``checkpoint.pt`` is not committed (it holds the replay data); a
@@ -35,6 +35,7 @@ def main() -> None:
     parser.add_argument("run", help="a finished DAgger run folder with its checkpoint.pt")
     parser.add_argument("--out", required=True)
     parser.add_argument("--updates", type=int, nargs="+", default=[10_000, 50_000, 200_000])
+    parser.add_argument("--agent", help="fit this DAgger agent instead of the run's (dagger, hyperl_dagger)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     run, out = Path(args.run), Path(args.out)
@@ -52,7 +53,8 @@ def main() -> None:
     print(f"{run}: {len(data)} labelled states; the run's last regression loss {float(last_loss):.4f}")
     for updates in args.updates:
         torch.manual_seed(int(config["seed"]))
-        agent = build_dagger_agent(config["agent"]["name"], env, config["agent"])
+        name = args.agent or config["agent"]["name"]
+        agent = build_dagger_agent(name, env, config["agent"] if name == config["agent"]["name"] else None)
         (optimizer,) = agent.optimizers()
         batch = int(protocol["batch_size"])
         train_rows = data[train]
@@ -62,8 +64,8 @@ def main() -> None:
             losses = [float(agent.loss(data[rows])["loss_actor"]) for rows in (train, ~train)]
         record = policy_record(agent.name, agent.config, agent.actor, (env.obs_dim, env.params_dim, env.action_dim),
                                config["env"], seed=int(config["seed"]), refit_updates=updates)  # fmt: skip
-        save_policy(record, out / f"updates{updates}.pt")
-        print(f"{updates} updates: training loss {losses[0]:.4f}, held-out loss {losses[1]:.4f}")
+        save_policy(record, out / f"{name}_updates{updates}.pt")
+        print(f"{name}, {updates} updates: training loss {losses[0]:.4f}, held-out loss {losses[1]:.4f}")
 
 
 def aggregated_data(checkpoint: dict, size: int):
