@@ -370,6 +370,9 @@ def test_cli_bad_input_is_one_line(tmp_path, capsys):
     gyre_run = str(tmp_path / "a" / "gyre")
     assert "--episodes must be >= 1" in _one_line_error(capsys, [gyre_run, "--episodes", "0", "--out", str(out)])
     assert "does not exist" in _one_line_error(capsys, [str(tmp_path / "nope"), "--out", str(out)])
+    renamed = tmp_path / "policy.pt"
+    renamed.write_bytes((tmp_path / "a" / "gyre" / "actor.pt").read_bytes())
+    assert "is not a run's actor.pt" in _one_line_error(capsys, [str(renamed), "--out", str(out)])
     assert "horizon" in _one_line_error(capsys, [gyre_run, "--out", str(out), "--mpc-horizon", "0"])
     assert "invalid int" in _one_line_error(capsys, [gyre_run, "--out", str(out), "--episodes", "x"])
     assert not out.exists()  # nothing was written

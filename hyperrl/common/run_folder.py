@@ -71,6 +71,11 @@ def find_runs(paths: Sequence[str | Path], *, finished_only: bool = False) -> li
         path = Path(raw)
         if path.is_file() and path.name == POLICY_FILE:
             path = path.parent
+        elif path.is_file():
+            # a run is a folder: its config and summary sit beside the policy, which the readers find by its name
+            raise ConfigError(
+                f"{path} is not a run's {POLICY_FILE}: give its run folder, or put it in one as {POLICY_FILE}"
+            )
         if not path.exists():
             raise ConfigError(f"{path} does not exist")
         below = [path] if is_run_folder(path) else _runs_below(path)

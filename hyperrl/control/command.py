@@ -42,7 +42,7 @@ OUTPUTS = Outputs(
 
 def _parser() -> OneLineArgumentParser:
     parser = OneLineArgumentParser(prog="python -m hyperrl.control", description=__doc__.splitlines()[0])
-    parser.add_argument("runs", nargs="+", metavar="RUN", help="actor.pt files, run folders or folders of runs")
+    parser.add_argument("runs", nargs="+", metavar="RUN", help="run folders, their actor.pt files, or folders of runs")
     parser.add_argument("--episodes", type=int, default=32, help="instances, shared by every controller (32)")
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument("--seed", type=int, default=123_456, help="seed of the instances and of MPC's sampling")
