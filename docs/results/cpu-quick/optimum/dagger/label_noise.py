@@ -26,7 +26,7 @@ import torch
 from hyperrl.agents import AGENTS
 from hyperrl.agents.policy import load_policy
 from hyperrl.control.core import drive
-from hyperrl.envs import GyreEnv
+from hyperrl.envs.factory import make_env
 from hyperrl.training.imitation_loop import MPCTeacher
 
 RUN = Path(__file__).resolve().parent / "runs" / "gyre_param" / "dagger" / "seed0"
@@ -41,7 +41,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     actor = load_policy(args.run)
-    env = GyreEnv(batch_size=[args.episodes], seed=args.seed, **_env_keywords(actor.record["env"]))
+    env = make_env(actor.record["env"], batch_size=args.episodes, seed=args.seed)
     teachers = [MPCTeacher.for_env(env, AGENTS["dagger"], torch.Generator().manual_seed(args.seed + k)) for k in (1, 2)]
     td = env.reset()
     params = td["params"].to(env.dtype)
@@ -76,13 +76,6 @@ def main() -> None:
         f"labels more than 90 degrees apart: {(cosine < 0).float().mean():.1%}; "
         f"median angle between them: {math.degrees(float(cosine.clamp(-1, 1).acos().median())):.0f} degrees"
     )
-
-
-def _env_keywords(config: dict) -> dict:
-    """The run's env settings that GyreEnv takes (its ranges and costs), without the config's names."""
-    keys = ("A_range", "omega_range", "eps", "start_range", "target_range", "dt", "max_steps", "speed", "alpha",
-            "goal_tolerance")  # fmt: skip
-    return {k: config[k] for k in keys if k in config}
 
 
 if __name__ == "__main__":
