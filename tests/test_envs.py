@@ -276,6 +276,21 @@ def test_gyre_reward_and_dynamics_use_the_position_before_the_step_and_the_true_
         td = out
 
 
+def test_gyre_observe_phase_appends_the_flows_phase_and_changes_nothing_else():
+    plain, phased = (make("gyre_param", batch_size=[3], seed=6, observe_phase=flag) for flag in (False, True))
+    actions = fixed_actions(plain, 20)
+    rollouts = [env.rollout(20, replay(actions), break_when_any_done=False) for env in (plain, phased)]
+    assert rollouts[1]["observation"].shape == (3, 20, 5)
+    for key in ("params", ("next", "reward")):  # the same seed and actions: the same episodes
+        assert torch.equal(rollouts[0][key], rollouts[1][key])
+    assert torch.equal(rollouts[1]["observation"][..., :3], rollouts[0]["observation"])
+    step = np.rint(rollouts[0]["observation"][..., 2].double().numpy() * phased.max_steps)  # a reset row restarts
+    phase = rollouts[1]["params"][..., 3].double().numpy() * step * 0.1
+    expected = np.stack((np.sin(phase), np.cos(phase)), axis=-1)
+    np.testing.assert_allclose(rollouts[1]["observation"][..., 3:].numpy(), expected, atol=1e-5)
+    check_env_specs(phased)
+
+
 def test_gyre_position_is_clamped_to_the_domain():
     env = GyreEnv(batch_size=[1], seed=0)
     env.reset(TensorDict({"state": torch.tensor([[0.01, 0.5]])}, batch_size=[1]))

@@ -22,7 +22,8 @@ class GyreEnv(ParametricEnv):
     (equal ends: the fixed ``gyre`` task). The episode terminates when the particle comes within
     ``sqrt(goal_tolerance)`` of the target and is truncated after ``max_steps`` steps.
 
-    observation = ``[x, y, k / max_steps]``, params = ``[x_target, y_target, A, omega]``, reward =
+    observation = ``[x, y, k / max_steps]``, and with ``observe_phase`` also the flow's phase
+    ``[sin(omega t), cos(omega t)]`` (``t = k dt``), params = ``[x_target, y_target, A, omega]``, reward =
     ``-|p_k - p_target|^2 - alpha |a_k|^2``. ``reset(td)`` takes ``td["params"]`` and, when given,
     the start position ``td["state"]`` (``(*batch, 2)``).
 
@@ -69,8 +70,13 @@ class GyreEnv(ParametricEnv):
         device: torch.device | str | None = "cpu",
         seed: int | None = None,
         dtype: torch.dtype = torch.float32,
+        observe_phase: bool = False,
     ) -> None:
         name = type(self).__name__
+        # The flow oscillates at omega: from k / max_steps a policy would have to learn sin(omega t) over up to
+        # 40 periods, so the option hands it the phase (optimum/README.md, "Where the imitation falls short").
+        self.observe_phase = bool(observe_phase)
+        self.obs_dim = 5 if self.observe_phase else 3
         self.A_range = self._range("A_range", A_range, name)
         self.omega_range = self._range("omega_range", omega_range, name)
         for key, (low, _) in (("A_range", self.A_range), ("omega_range", self.omega_range)):
@@ -140,9 +146,22 @@ class GyreEnv(ParametricEnv):
         return self._random_starts(episodes).expand(cells, episodes, 2).reshape(cells * episodes, 2)
 
     def observe(self, state: torch.Tensor, step_count: torch.Tensor | int, params: torch.Tensor) -> torch.Tensor:
-        """``[x, y, k / max_steps]``: the position and the elapsed fraction of the episode."""
+        """``[x, y, k / max_steps]``: the position and the elapsed fraction of the episode, then with
+        ``observe_phase`` ``[sin(omega t), cos(omega t)]``.
+
+        Example:
+            >>> import torch
+            >>> from hyperrl.envs import GyreEnv
+            >>> env = GyreEnv(observe_phase=True)
+            >>> env.observe(torch.tensor([0.5, 0.5]), 25, torch.tensor([1.0, 0.5, 0.1, 3.14159265 / 5]))
+            tensor([ 5.0000e-01,  5.0000e-01,  3.1250e-02,  1.0000e+00, -4.3711e-08])
+        """
         step = torch.as_tensor(step_count, device=state.device).to(state.dtype).expand(state.shape[:-1])
-        return torch.cat((state, (step / self.max_steps)[..., None]), dim=-1)
+        observation = [state, (step / self.max_steps)[..., None]]
+        if self.observe_phase:
+            phase = params[..., 3] * step * self.dt
+            observation += [torch.sin(phase)[..., None], torch.cos(phase)[..., None]]
+        return torch.cat(observation, dim=-1)
 
     def _observe(self) -> torch.Tensor:
         return self.observe(self._p, self._step_count, self._params).reshape(*self.batch_size, self.obs_dim)
