@@ -285,7 +285,7 @@ def test_gyre_observe_phase_appends_the_flows_phase_and_changes_nothing_else():
         assert torch.equal(rollouts[0][key], rollouts[1][key])
     assert torch.equal(rollouts[1]["observation"][..., :3], rollouts[0]["observation"])
     step = np.rint(rollouts[0]["observation"][..., 2].double().numpy() * phased.max_steps)  # a reset row restarts
-    phase = rollouts[1]["params"][..., 3].double().numpy() * step * 0.1
+    phase = rollouts[1]["params"][..., 3].double().numpy() * step * phased.dt
     expected = np.stack((np.sin(phase), np.cos(phase)), axis=-1)
     np.testing.assert_allclose(rollouts[1]["observation"][..., 3:].numpy(), expected, atol=1e-5)
     check_env_specs(phased)

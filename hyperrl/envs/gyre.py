@@ -73,8 +73,8 @@ class GyreEnv(ParametricEnv):
         observe_phase: bool = False,
     ) -> None:
         name = type(self).__name__
-        # The flow oscillates at omega: from k / max_steps a policy would have to learn sin(omega t) over up to
-        # 40 periods, so the option hands it the phase (optimum/README.md, "Where the imitation falls short").
+        # The flow oscillates at omega: from k / max_steps alone a policy has to learn sin(omega t) over up to
+        # 40 periods of an episode.
         self.observe_phase = bool(observe_phase)
         self.obs_dim = 5 if self.observe_phase else 3
         self.A_range = self._range("A_range", A_range, name)
@@ -153,8 +153,8 @@ class GyreEnv(ParametricEnv):
             >>> import torch
             >>> from hyperrl.envs import GyreEnv
             >>> env = GyreEnv(observe_phase=True)
-            >>> env.observe(torch.tensor([0.5, 0.5]), 25, torch.tensor([1.0, 0.5, 0.1, 3.14159265 / 5]))
-            tensor([ 5.0000e-01,  5.0000e-01,  3.1250e-02,  1.0000e+00, -4.3711e-08])
+            >>> env.observe(torch.tensor([0.5, 0.5]), 0, torch.tensor([1.0, 0.5, 0.1, 0.7]))
+            tensor([0.5000, 0.5000, 0.0000, 0.0000, 1.0000])
         """
         step = torch.as_tensor(step_count, device=state.device).to(state.dtype).expand(state.shape[:-1])
         observation = [state, (step / self.max_steps)[..., None]]
