@@ -1,11 +1,12 @@
 """Is it the input or the net that keeps the regression from the teacher? ``python .../phase_probe.py RUN``.
 
-A gyre DAgger run's aggregated data set (its ``checkpoint.pt``, as ``refit.py`` reads it) is fitted by a plain
-tanh MLP, for each input and width: the run's input ``[observation, params]``, and the same with the flow's phase
-``[sin(omega t), cos(omega t)]`` appended (``t = k dt``, ``k`` from the observation's ``k / max_steps``: what
-``GyreEnv(observe_phase=True)`` observes), each with the run's 256-256 net and a 512-512-512 one. The same 10% of
-the states are held out, the same seed, Adam at 1e-3 and the run's batch size for ``--updates`` steps; it prints
-the training and held-out squared error per action coordinate and writes them to ``--out`` as CSV.
+A gyre DAgger run's aggregated data set (its ``checkpoint.pt``, as ``refit.py`` reads it) is fitted by the
+baselines' MLP actor (``hyperrl.nets.MLPActor``) for each input and width: the run's input ``[observation,
+params]``, and the same with the flow's phase ``[sin(omega t), cos(omega t)]`` appended (``t = k dt``, ``k`` from
+the observation's ``k / max_steps``: what ``GyreEnv(observe_phase=True)`` observes), each with the run's 256-256
+net and a 512-512-512 one. The same 10% of the states are held out, the same seed, Adam at 1e-3 and the run's
+batch size for ``--updates`` steps; it prints the training and held-out squared error per action coordinate and
+writes them to ``--out`` as CSV.
 """
 
 from __future__ import annotations
@@ -16,10 +17,11 @@ from pathlib import Path
 
 import torch
 import yaml
-from refit import aggregated_data  # this folder's script: the run's replay buffer as one TensorDict
+from refit import aggregated_data, training_rows  # this folder's script: its data set and held-out rows
 from tqdm import tqdm
 
 from hyperrl.envs.factory import make_env
+from hyperrl.nets import MLPActor
 from hyperrl.training.imitation_loop import STORED_KEYS
 from hyperrl.training.persistence import load_checkpoint
 
@@ -39,9 +41,7 @@ def main() -> None:
     observation, params, label = (data[key] for key in STORED_KEYS)
     inputs = {"observation, params": torch.cat([observation, params], -1)}
     inputs["observation, params, phase"] = torch.cat([inputs["observation, params"], flow_phase(env, data)], -1)
-    held_out = torch.randperm(len(label), generator=torch.Generator().manual_seed(0))[: len(label) // 10]
-    train = torch.ones(len(label), dtype=torch.bool)
-    train[held_out] = False
+    train = training_rows(len(label))
     print(f"{len(label)} labelled states")
     results = []
     for hidden in WIDTHS:
@@ -66,12 +66,8 @@ def flow_phase(env, data) -> torch.Tensor:
     return env.observe(data["observation"][:, :2], step, data["params"])[:, 3:]
 
 
-def fit(x: torch.Tensor, y: torch.Tensor, hidden: tuple[int, ...], updates: int, batch: int) -> torch.nn.Module:
-    layers, width = [], x.shape[1]
-    for size in hidden:
-        layers += [torch.nn.Linear(width, size), torch.nn.ReLU()]
-        width = size
-    net = torch.nn.Sequential(*layers, torch.nn.Linear(width, y.shape[1]), torch.nn.Tanh())
+def fit(x: torch.Tensor, y: torch.Tensor, hidden: tuple[int, ...], updates: int, batch: int) -> MLPActor:
+    net = MLPActor(x.shape[1], y.shape[1], hidden)
     optimizer = torch.optim.Adam(net.parameters(), 1e-3)
     for _ in tqdm(range(updates), desc=f"{'-'.join(map(str, hidden))}, input {x.shape[1]}", leave=False):
         rows = torch.randint(len(x), (batch,))

@@ -44,9 +44,7 @@ def main() -> None:
     checkpoint = load_checkpoint(run / "checkpoint.pt")
     protocol = config["protocol"]
     data = aggregated_data(checkpoint, protocol["buffer_size"])
-    held_out = torch.randperm(len(data), generator=torch.Generator().manual_seed(0))[: len(data) // 10]
-    train = torch.ones(len(data), dtype=torch.bool)
-    train[held_out] = False
+    train = training_rows(len(data))
     env = make_env(config["env"], batch_size=1, seed=0)
     out.mkdir(parents=True, exist_ok=True)
     with open(run / "metrics.csv", newline="") as fh:
@@ -67,6 +65,13 @@ def main() -> None:
         (out / f"{name}_updates{updates}").mkdir(exist_ok=True)
         save_policy(record, out / f"{name}_updates{updates}" / POLICY_FILE)
         print(f"{name}, {updates} updates: training loss {losses[0]:.4f}, held-out loss {losses[1]:.4f}")
+
+
+def training_rows(n: int) -> torch.Tensor:
+    """Which of ``n`` labelled states are fitted: all but the same 10%, whatever the script that fits them."""
+    train = torch.ones(n, dtype=torch.bool)
+    train[torch.randperm(n, generator=torch.Generator().manual_seed(0))[: n // 10]] = False
+    return train
 
 
 def aggregated_data(checkpoint: dict, size: int):
