@@ -12,12 +12,12 @@ its range, from ``lqr-gap/gap_summary.csv``).
 
 from __future__ import annotations
 
-import csv
 import json
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+from summarize import read_csv  # this folder's, on the path when run as a script
 
 from hyperrl.report.statistics import improvement_text, iqm_text
 
@@ -56,11 +56,6 @@ def gap(folder: Path, env: str, agent: str) -> str:
     reach = [float(r["reach_rate"]) for r in mine if r.get("reach_rate")]
     reached = f"{np.mean(reach):.0%}" if reach else "—"
     return f"{ratio.mean():.2f} ± {ratio.std():.2f} | {reached}"
-
-
-def read_csv(path: Path) -> list[dict]:
-    with open(path, newline="") as fh:
-        return list(csv.DictReader(fh))
 
 
 def main() -> None:
