@@ -245,15 +245,16 @@ def test_train_py_prints_one_line_for_a_system_without_a_transition(tmp_path):
 STUDY = ROOT / "docs" / "results" / "cpu-quick" / "shac"
 
 
-def study_overrides(env: str) -> list[str]:
-    """The overrides of ``run.sh``'s ``study`` stage for ``env``, without the sweep's values (``seed=0,1,2``)."""
+def study_overrides(env: str, stage: str = "study") -> list[str]:
+    """The overrides of ``run.sh``'s ``stage`` for ``env``, without the sweep's values (``seed=0,1,2``) and the
+    folder it writes to (``hydra.sweep.dir``)."""
     script = (STUDY / "run.sh").read_text()
     variable = {"gyre_param": "GYRE", "ks_param": "KS", "reaction_diffusion": "EXAMPLE"}[env]
     line = next(line for line in script.splitlines() if line.startswith(f"{variable}="))
-    stage = next(line for line in script.splitlines() if line.strip().startswith("study)"))
+    stage_line = next(line for line in script.splitlines() if line.strip().startswith(f"{stage})"))
     (value,) = shlex.split(line.split("=", 1)[1])  # NAME="words": the words
-    words = value.split() + shlex.split(stage)[2:-1]  # and the study stage's, after "study) every_system"
-    overrides = ["+study=shac"] + [word for word in words if "=" in word and not word.startswith("seed=")]
+    words = value.split() + shlex.split(stage_line)[2:-1]  # and the stage's, after "study) every_system"
+    overrides = ["+study=shac"] + [w for w in words if "=" in w and not w.startswith(("seed=", "hydra."))]
     if env == "reaction_diffusion":  # the example's configs (run.sh's --config-dir): the same search path
         overrides.append(f"hydra.searchpath=[file://{ROOT / 'examples' / 'reaction_diffusion' / 'conf'}]")
     return overrides
@@ -276,6 +277,22 @@ def test_the_committed_shac_runs_keep_their_windows_under_the_systems_default(mo
             current = prepare_run(cfg, folder.parent / "not-a-run").config
             differences = config_differences(recorded_config(folder), current)
             assert all(d.startswith("agent.tau: 0.2 in the run, 0.005 now") for d in differences), (folder, differences)
+
+
+@pytest.mark.skipif(not (STUDY / "rerun" / "runs").is_dir(), reason="no committed SHAC rerun")
+def test_the_committed_shac_reruns_are_what_agent_alone_gives_on_each_system(monkeypatch):
+    """``run.sh rerun`` names no agent key: each of its runs is, key for key, ``agent=<agent>`` on its system now,
+    the window (KS's 128) from the system and the target rate from the agent's defaults."""
+    monkeypatch.syspath_prepend(str(ROOT / "examples" / "reaction_diffusion"))
+    folders = sorted((STUDY / "rerun" / "runs").glob("*/*/seed*"))
+    assert {f.parts[-3] for f in folders} == {"gyre_param", "ks_param", "reaction_diffusion"}
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        for folder in folders:
+            env, agent, seed = folder.parts[-3], folder.parts[-2], folder.name.removeprefix("seed")
+            cfg = compose("config", overrides=[*study_overrides(env, "rerun"), f"agent={agent}", f"seed={seed}"])
+            current = prepare_run(cfg, folder.parent / "not-a-run").config
+            assert config_differences(recorded_config(folder), current) == [], folder
+            assert current["agent"]["window"] == (128 if env == "ks_param" else 16)
 
 
 def test_a_stochastic_actor_samples_in_the_windows_its_scale_learns_and_its_policy_file_acts_by_tanh_loc(tmp_path):
