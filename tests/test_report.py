@@ -231,6 +231,15 @@ def test_plot_curves_one_figure_per_env_and_protocol(tmp_path):
     assert sorted(p.name for p in paths) == ["curves_gyre_param_paper.png", "curves_gyre_param_quick.png"]
 
 
+def test_plot_curves_keeps_a_linear_cost_axis_where_a_cost_is_negative(tmp_path, recwarn):
+    """A gymnasium task's state cost is its negated reward, negative where the task goes well: no log axis."""
+    for seed in range(3):
+        returns = [1000.0 + 100 * seed + 10 * e for e in range(EPISODES)]
+        write_run(tmp_path / "runs" / f"seed{seed}", "cheetah_param", "td3", "quick", seed, returns, [2000.0] * 3)
+    plot_curves(load_runs([tmp_path / "runs"]), tmp_path / "fig", smooth=3)
+    assert not [w for w in recwarn if "log-scaled" in str(w.message)]
+
+
 @pytest.mark.parametrize("finished", [None, False])
 def test_cli_fails_in_one_line_without_runs(tmp_path, capsys, finished):
     study = tmp_path / "study"

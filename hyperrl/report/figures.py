@@ -100,8 +100,8 @@ def plot_curves(runs: Sequence[Run], out_dir: str | Path, smooth: int = 20) -> l
                     values = values[values > 0]
                     if values.size and values.max() > 20 * np.median(values):
                         ax.set_yscale("symlog", linthresh=1.0)
-                else:
-                    ax.set_yscale("log")
+                elif all((np.asarray(line.get_ydata()) > 0).all() for line in ax.lines):
+                    ax.set_yscale("log")  # a gymnasium task's "cost" is a negated reward and may be negative
             ax_row[0].set_ylabel("return" if row == 0 else "mean evaluation return")
         for ax in axes[1]:
             ax.set_xlabel("training episode")
