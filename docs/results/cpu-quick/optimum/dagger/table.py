@@ -1,0 +1,109 @@
+"""The imitation study's table: ``python docs/results/cpu-quick/optimum/dagger/table.py [--env gyre_param]``.
+
+Per agent of ``runs/<env>/`` (dagger, hyperl_dagger), and for hyperl_shac of the SHAC study
+(``../../shac/runs/<env>/``, the runs its tables rest on), it prints: the final evaluation's IQM with rliable's
+95% interval, P(agent > hyperl_shac) on those returns and on each seed's mean return over the 32 MPC instances
+(``optimal-control/<env>/oc_gap.csv``, from ``python -m hyperrl.control``), the cost against MPC's there (mean ±
+std over seeds), the reach rate and median steps to reach, how many times cheaper than MPC the policy acts per step
+(both timed in the same ``hyperrl.control`` call), and a run's seconds and its teacher's CPU-seconds, with the
+CPU-hours of all the agent's runs. Intervals and probabilities need 3 seeds of both sides.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+from hyperrl.report.statistics import improvement_text, iqm_text
+
+HERE = Path(__file__).resolve().parent
+SHAC = HERE.parents[1] / "shac"
+REFERENCE = "hyperl_shac"
+
+
+def summaries(runs: Path, agent: str) -> dict[int, dict]:
+    """seed -> summary.json of the finished runs of ``agent`` in ``runs``."""
+    found = (json.loads(p.read_text()) for p in sorted((runs / agent).glob("seed*/summary.json")))
+    return {s["seed"]: s for s in found}
+
+
+def instances(gap_csv: Path, agent: str) -> tuple[dict[int, dict], dict]:
+    """seed -> the agent's rows of ``oc_gap.csv``, and MPC's row."""
+    with open(gap_csv, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    mpc = next(r for r in rows if r["agent"] == "mpc")
+    return {int(r["seed"]): r for r in rows if r["agent"] == agent}, mpc
+
+
+def row(agent: str, runs: dict[int, dict], gaps: dict[int, dict], mpc: dict, reference: dict, pooled: dict) -> str:
+    """The row of ``agent``; reach and steps from ``pooled`` (``diagnosis/reach.csv``) where ``gaps`` lacks them."""
+    seeds = sorted(runs)
+    finals = np.array([runs[s]["final_eval_return"] for s in seeds])
+    returns = np.array([float(gaps[s]["return_mean"]) for s in seeds if s in gaps])
+    cost = returns / float(mpc["return_mean"])
+    reach = [float(gaps[s]["reach_rate"]) for s in seeds if gaps.get(s, {}).get("reach_rate")]
+    steps = [float(gaps[s]["steps_to_reach"]) for s in seeds if gaps.get(s, {}).get("steps_to_reach")]
+    if reach:
+        reach_text, steps_text = f"{np.mean(reach):.0%} ± {100 * np.std(reach):.0f}", f"{np.mean(steps):.0f}"
+    elif pooled:
+        reach_text, steps_text = f"{float(pooled['reach_rate']):.0%}", f"{float(pooled['median_steps_to_reach']):.0f}"
+    else:
+        reach_text = steps_text = "—"
+    cheaper = float(mpc["seconds_per_step"]) / np.mean([float(gaps[s]["seconds_per_step"]) for s in seeds])
+    seconds = [runs[s]["seconds"] for s in seeds]
+    teacher = [runs[s].get("teacher_cpu_seconds") for s in seeds]
+    against = "—" if agent == REFERENCE else improvement_text(finals, reference["finals"], key=f"final {agent}")
+    against_oc = "—" if agent == REFERENCE else improvement_text(returns, reference["returns"], key=f"oc {agent}")
+    cells = [
+        agent,
+        ", ".join(map(str, seeds)),
+        iqm_text(finals, key=agent),
+        against,
+        f"{cost.mean():.2f} ± {cost.std():.2f}",
+        against_oc,
+        reach_text,
+        steps_text,
+        f"{cheaper:,.0f}x",
+        f"{min(seconds):,.0f}–{max(seconds):,.0f}",
+        "—" if None in teacher else f"{min(teacher):,.0f}–{max(teacher):,.0f}",
+        f"{sum(seconds) / 3600:.2f}",
+    ]
+    return "| " + " | ".join(cells) + " |"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--env", default="gyre_param")
+    env = parser.parse_args().env
+    shac_runs = summaries(SHAC / "runs" / env, REFERENCE)
+    shac_gaps, shac_mpc = instances(SHAC / "optimal-control" / env / "oc_gap.csv", REFERENCE)
+    reach_csv = HERE.parent / "diagnosis" / "reach.csv"  # the SHAC study's oc_gap.csv predates its reach column
+    with open(reach_csv, newline="") as fh:
+        pooled = {r["controller"]: r for r in csv.DictReader(fh)}
+    shac_reach = pooled.get(REFERENCE, {}) if env == "gyre_param" else {}
+    reference = {
+        "finals": np.array([shac_runs[s]["final_eval_return"] for s in sorted(shac_runs)]),
+        "returns": np.array([float(shac_gaps[s]["return_mean"]) for s in sorted(shac_gaps)]),
+    }
+    print(f"{env}: the 32 MPC instances (seed 123456); final evaluation: the protocol's 100 episodes\n")
+    print(
+        "| agent | seeds | final IQM [95% CI] | P(agent > hyperl_shac), final | cost / MPC's | "
+        "P(agent > hyperl_shac), 32 instances | reaches the goal | steps to reach (median) | "
+        "acts cheaper per step than MPC | seconds per run | teacher CPU s per run | CPU-hours, all runs |"
+    )
+    print("|---|---|---|---|---:|---|---:|---:|---:|---:|---:|---:|")
+    gap_csv = HERE / "optimal-control" / env / "oc_gap.csv"
+    for agent in ("dagger", "hyperl_dagger"):
+        runs = summaries(HERE / "runs" / env, agent)
+        if runs:
+            gaps, mpc = instances(gap_csv, agent)
+            print(row(agent, runs, gaps, mpc, reference, {}))
+    print(row(REFERENCE, shac_runs, shac_gaps, shac_mpc, reference, shac_reach))
+
+
+if __name__ == "__main__":
+    main()
