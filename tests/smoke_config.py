@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import torch
+import torchrl
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 
@@ -16,3 +18,25 @@ def make_cfg(*overrides: str) -> DictConfig:
     base = ["protocol=smoke", "logger.wandb.mode=disabled", "logger.progress=false", "device=cpu"]
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         return compose("config", overrides=[*base, *overrides])
+
+
+def reference_platform() -> dict[str, str]:
+    """What a recorded bit-for-bit reference must share with this machine: torch, torchrl, torch's kernel choice
+    and the CPU's vendor (an AMD and an Intel CPU with AVX-512 both report ``AVX512`` and differ in float32's last
+    bits)."""
+    vendor = next(
+        (line.partition(":")[2].strip() for line in _cpuinfo_lines() if line.startswith("vendor_id")), "unknown"
+    )
+    return {
+        "torch": torch.__version__,
+        "torchrl": torchrl.__version__,
+        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "cpu_vendor": vendor,
+    }
+
+
+def _cpuinfo_lines() -> list[str]:
+    try:
+        return Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        return []

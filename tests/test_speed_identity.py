@@ -26,12 +26,11 @@ from pathlib import Path
 
 import pytest
 import torch
-import torchrl
 from tensordict import TensorDictBase
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from smoke_config import make_cfg  # noqa: E402
+from smoke_config import make_cfg, reference_platform  # noqa: E402
 
 from hyperrl.envs import GyreEnv, KSEnv  # noqa: E402
 from hyperrl.envs.base import ParametricEnv  # noqa: E402
@@ -42,14 +41,6 @@ ROLLOUT_STEPS = 200
 EPISODE_STEPS = 60
 BATCHES = (1, 256)
 SMOKE_RUNS = {"td3_gyre": ["agent=td3"], "hyperl_gyre": ["agent=hyperl"], "hyperl_ks": ["agent=hyperl", "env=ks_param"]}
-
-
-def _platform() -> dict[str, str]:
-    return {
-        "torch": torch.__version__,
-        "torchrl": torchrl.__version__,
-        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
-    }
 
 
 def make_env(system: str, batch: int) -> ParametricEnv:
@@ -93,8 +84,8 @@ def smoke_metrics(overrides: list[str], run_dir: Path) -> list[dict[str, str]]:
 
 def _reference() -> dict:
     reference = json.loads(REFERENCE.read_text())
-    if _platform() != reference["platform"]:
-        pytest.skip(f"reference recorded on {reference['platform']}, this is {_platform()}")
+    if reference_platform() != reference["platform"]:
+        pytest.skip(f"reference recorded on {reference['platform']}, this is {reference_platform()}")
     return reference
 
 
@@ -120,7 +111,7 @@ def record() -> None:
     torch.set_num_threads(1)
     data = {
         "_about": "tests/test_speed_identity.py: recorded with the code the study runs (before the speed work)",
-        "platform": _platform(),
+        "platform": reference_platform(),
         "rollouts": {f"{s}_{b}": digests(rollout(s, b)) for s in ("ks", "gyre") for b in BATCHES},
         "smoke_metrics": {},
     }

@@ -15,8 +15,7 @@ from pathlib import Path
 
 import pytest
 import torch
-import torchrl
-from smoke_config import make_cfg
+from smoke_config import make_cfg, reference_platform
 from torchrl.objectives import SoftUpdate
 
 from hyperrl.agents import build_agent
@@ -91,14 +90,6 @@ def test_generic_update_is_the_td3_update(name):
         assert torch.equal(states[0][key], states[1][key]), key
 
 
-def _platform() -> dict[str, str]:
-    return {
-        "torch": torch.__version__,
-        "torchrl": torchrl.__version__,
-        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
-    }
-
-
 def _weights_sha256(path: Path) -> str:
     state = torch.load(path, weights_only=True)["state_dict"]
     digest = hashlib.sha256()
@@ -111,8 +102,8 @@ def _weights_sha256(path: Path) -> str:
 @pytest.mark.parametrize("name", ["td3", "hyperl"])
 def test_td3_smoke_runs_match_the_recorded_reference(tmp_path, name):
     reference = json.loads(REFERENCE.read_text())
-    if _platform() != reference["platform"]:
-        pytest.skip(f"reference recorded on {reference['platform']}, this is {_platform()}")
+    if reference_platform() != reference["platform"]:
+        pytest.skip(f"reference recorded on {reference['platform']}, this is {reference_platform()}")
     train(make_cfg(f"agent={name}", "collector.reset_at_each_iter=true", *reference["overrides"]), tmp_path)
     with open(tmp_path / "metrics.csv", newline="") as fh:
         rows = [{k: v for k, v in row.items() if k != "seconds"} for row in csv.DictReader(fh)]
