@@ -10,6 +10,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 
 import hyperrl.training.config_schema  # noqa: F401  (registers the schemas that conf/config.yaml names)
+from hyperrl.common.machine import cpu_vendor
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -24,19 +25,9 @@ def reference_platform() -> dict[str, str]:
     """What a recorded bit-for-bit reference must share with this machine: torch, torchrl, torch's kernel choice
     and the CPU's vendor (an AMD and an Intel CPU with AVX-512 both report ``AVX512`` and differ in float32's last
     bits)."""
-    vendor = next(
-        (line.partition(":")[2].strip() for line in _cpuinfo_lines() if line.startswith("vendor_id")), "unknown"
-    )
     return {
         "torch": torch.__version__,
         "torchrl": torchrl.__version__,
         "cpu_capability": torch.backends.cpu.get_cpu_capability(),
-        "cpu_vendor": vendor,
+        "cpu_vendor": cpu_vendor(),
     }
-
-
-def _cpuinfo_lines() -> list[str]:
-    try:
-        return Path("/proc/cpuinfo").read_text().splitlines()
-    except OSError:
-        return []

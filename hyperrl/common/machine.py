@@ -21,7 +21,7 @@ from typing import Any
 
 import torch
 
-__all__ = ["FLOAT_FLAGS", "FLOAT_ENV_VARS", "MACHINE_KEYS", "machine_record", "same_float_kind"]
+__all__ = ["FLOAT_FLAGS", "FLOAT_ENV_VARS", "MACHINE_KEYS", "cpu_vendor", "machine_record", "same_float_kind"]
 
 # The CPU flags that change which float kernels run (and so the order of summation), in /proc/cpuinfo's spelling.
 FLOAT_FLAGS = ("avx2", "fma", "avx512f", "avx512_bf16", "avx512_fp16", "amx_tile", "amx_bf16", "amx_int8")
@@ -31,26 +31,34 @@ MACHINE_KEYS = ("cpu", "cpu_flags", "cpu_capability", "kernel_env", "torch", "to
 
 
 @cache
-def _cpuinfo() -> tuple[str, tuple[str, ...]]:
-    """The CPU's model name and its float-relevant flags (``("unknown", ())`` where /proc/cpuinfo is missing)."""
+def _cpuinfo() -> tuple[str, str, tuple[str, ...]]:
+    """The CPU's model name, vendor and float-relevant flags (``unknown`` and ``()`` where /proc/cpuinfo is missing)."""
     try:
         text = Path("/proc/cpuinfo").read_text()
     except OSError:
-        return platform.processor() or "unknown", ()
-    model, flags = "unknown", set()
+        return platform.processor() or "unknown", "unknown", ()
+    model, vendor, flags = "unknown", "unknown", set()
     for line in text.splitlines():
         key, _, value = line.partition(":")
         key = key.strip()
         if key == "model name" and model == "unknown":
             model = value.strip()
+        elif key == "vendor_id" and vendor == "unknown":
+            vendor = value.strip()
         elif key == "flags" and not flags:
             flags = set(value.split())
-    return model, tuple(flag for flag in FLOAT_FLAGS if flag in flags)
+    return model, vendor, tuple(flag for flag in FLOAT_FLAGS if flag in flags)
+
+
+def cpu_vendor() -> str:
+    """/proc/cpuinfo's ``vendor_id`` (``GenuineIntel``, ``AuthenticAMD``; ``unknown`` without it): an AMD and an
+    Intel CPU can report the same flags and kernel choice and still differ in float32's last bits."""
+    return _cpuinfo()[1]
 
 
 def machine_record() -> dict[str, Any]:
     """CPU model, its float-relevant flags, torch's kernel choice and version, threads: plain values for JSON."""
-    model, flags = _cpuinfo()
+    model, _, flags = _cpuinfo()
     return {
         "cpu": model,
         "cpu_flags": list(flags),
