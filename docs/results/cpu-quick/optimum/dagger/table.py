@@ -31,10 +31,14 @@ def summaries(runs: Path, agent: str) -> dict[int, dict]:
     return {s["seed"]: s for s in found}
 
 
+def read_rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
 def instances(gap_csv: Path, agent: str) -> tuple[dict[int, dict], dict]:
     """seed -> the agent's rows of ``oc_gap.csv``, and MPC's row."""
-    with open(gap_csv, newline="") as fh:
-        rows = list(csv.DictReader(fh))
+    rows = read_rows(gap_csv)
     mpc = next(r for r in rows if r["agent"] == "mpc")
     return {int(r["seed"]): r for r in rows if r["agent"] == agent}, mpc
 
@@ -43,10 +47,10 @@ def row(agent: str, runs: dict[int, dict], gaps: dict[int, dict], mpc: dict, ref
     """The row of ``agent``; reach and steps from ``pooled`` (``diagnosis/reach.csv``) where ``gaps`` lacks them."""
     seeds = sorted(runs)
     finals = np.array([runs[s]["final_eval_return"] for s in seeds])
-    returns = np.array([float(gaps[s]["return_mean"]) for s in seeds if s in gaps])
+    returns = np.array([float(gaps[s]["return_mean"]) for s in seeds])
     cost = returns / float(mpc["return_mean"])
-    reach = [float(gaps[s]["reach_rate"]) for s in seeds if gaps.get(s, {}).get("reach_rate")]
-    steps = [float(gaps[s]["steps_to_reach"]) for s in seeds if gaps.get(s, {}).get("steps_to_reach")]
+    reach = [float(gaps[s]["reach_rate"]) for s in seeds if gaps[s].get("reach_rate")]
+    steps = [float(gaps[s]["steps_to_reach"]) for s in seeds if gaps[s].get("steps_to_reach")]
     if reach:
         reach_text, steps_text = f"{np.mean(reach):.0%} ± {100 * np.std(reach):.0f}", f"{np.mean(steps):.0f}"
     elif pooled:
@@ -82,8 +86,7 @@ def main() -> None:
     shac_runs = summaries(SHAC / "runs" / env, REFERENCE)
     shac_gaps, shac_mpc = instances(SHAC / "optimal-control" / env / "oc_gap.csv", REFERENCE)
     reach_csv = HERE.parent / "diagnosis" / "reach.csv"  # the SHAC study's oc_gap.csv predates its reach column
-    with open(reach_csv, newline="") as fh:
-        pooled = {r["controller"]: r for r in csv.DictReader(fh)}
+    pooled = {r["controller"]: r for r in read_rows(reach_csv)}
     shac_reach = pooled.get(REFERENCE, {}) if env == "gyre_param" else {}
     reference = {
         "finals": np.array([shac_runs[s]["final_eval_return"] for s in sorted(shac_runs)]),
