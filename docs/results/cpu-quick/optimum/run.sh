@@ -3,7 +3,9 @@
 #   bash docs/results/cpu-quick/optimum/run.sh [converged|dagger|diagnose ...]
 #   converged  sac (tuned: lr 1e-3) and hyperl_sac (its own rates) on ks_param for 768 episodes, and tuned sac
 #              (lr 1e-3, 400-300) on gyre_param for 1920 episodes: SHAC's frame budgets, seeds 0-2
-#   dagger     dagger and hyperl_dagger (conf/study/dagger.yaml): gyre_param and ks_param seeds 0-4, the example 0-2
+#   dagger     dagger and hyperl_dagger (conf/study/dagger.yaml): gyre_param and ks_param seeds 0-4, the example 0-2;
+#              on KS 50 episodes a DAgger iteration (4 iterations): a KS plan costs about as much for 50 rows as
+#              for 10, and at 10 a run's 4,000 plans would take its teacher about 1.6 CPU-hours
 #   diagnose   the gyre's reach rates, cost split, failure classes and worst trajectories (diagnose.py: diagnosis/)
 set -euo pipefail
 cd "$(dirname "$0")/../../../.."
@@ -19,7 +21,7 @@ for stage in $STAGES; do
       python train.py +study=converged $GYRE agent=sac tune_lr=lr1e-3 tune_width=w400-300 -m ;;
     dagger)
       python train.py +study=dagger env=gyre_param -m
-      python train.py +study=dagger env=ks_param -m
+      python train.py +study=dagger env=ks_param protocol.n_envs=50 protocol.eval_every=50 -m
       PYTHONPATH=examples/reaction_diffusion python train.py --config-dir examples/reaction_diffusion/conf \
         +study=dagger env=reaction_diffusion seed=0,1,2 -m ;;
     diagnose)

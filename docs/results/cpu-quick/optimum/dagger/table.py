@@ -1,5 +1,10 @@
 """The imitation study's table: ``python docs/results/cpu-quick/optimum/dagger/table.py [--env gyre_param]``.
 
+``--env reaction_diffusion`` (the example) measures against the exact optimum instead of MPC: each seed's cost
+against the clipped LQR's, averaged over the map's cells inside and outside the training range, from
+``examples/reaction_diffusion/gap.py``'s ``gap.csv`` (``lqr-gap/`` here and ``../../shac/lqr-gap/``); P over the
+32 instances is then P over each seed's mean return on the cells inside the range.
+
 Per agent of ``runs/<env>/`` (dagger, hyperl_dagger), and for hyperl_shac of the SHAC study
 (``../../shac/runs/<env>/``, the runs its tables rest on), it prints: the final evaluation's IQM with rliable's
 95% interval, P(agent > hyperl_shac) on those returns and on each seed's mean return over the 32 MPC instances
@@ -43,6 +48,67 @@ def instances(gap_csv: Path, agent: str) -> tuple[dict[int, dict], dict]:
     return {int(r["seed"]): r for r in rows if r["agent"] == agent}, mpc
 
 
+def lqr_instances(gap_csv: Path, agent: str) -> dict[int, dict]:
+    """seed -> the agent's mean return and cost against LQR's over the cells inside and outside the training range."""
+    cells: dict[int, dict[str, list[dict]]] = {}
+    for r in read_rows(gap_csv):
+        if r["agent"] == agent:
+            cells.setdefault(int(r["seed"]), {"True": [], "False": []})[r["in_training_range"]].append(r)
+    return {
+        seed: {
+            "return_mean": np.mean([float(r["return_mean"]) for r in by["True"]]),
+            "inside": np.mean([float(r["cost_ratio"]) for r in by["True"]]),
+            "outside": np.mean([float(r["cost_ratio"]) for r in by["False"]]),
+        }
+        for seed, by in cells.items()
+    }
+
+
+def lqr_row(agent: str, runs: dict[int, dict], gaps: dict[int, dict], reference: dict) -> str:
+    """The example's row of ``agent``: as :func:`row`, with the cost against LQR's in place of MPC's."""
+    seeds = sorted(runs)
+    finals = np.array([runs[s]["final_eval_return"] for s in seeds])
+    returns = np.array([gaps[s]["return_mean"] for s in seeds])
+    inside, outside = (np.array([gaps[s][cells] for s in seeds]) for cells in ("inside", "outside"))
+    seconds = [runs[s]["seconds"] for s in seeds]
+    teacher = [runs[s].get("teacher_cpu_seconds") for s in seeds]
+    cells = [
+        agent,
+        ", ".join(map(str, seeds)),
+        iqm_text(finals, key=agent),
+        "—" if agent == REFERENCE else improvement_text(finals, reference["finals"], key=f"final {agent}"),
+        f"{inside.mean():.3f} ± {inside.std():.3f}",
+        "—" if agent == REFERENCE else improvement_text(returns, reference["returns"], key=f"lqr {agent}"),
+        f"{outside.mean():.2f} ± {outside.std():.2f}",
+        f"{min(seconds):,.0f}–{max(seconds):,.0f}",
+        "—" if None in teacher else f"{min(teacher):,.0f}–{max(teacher):,.0f}",
+        f"{sum(seconds) / 3600:.2f}",
+    ]
+    return "| " + " | ".join(cells) + " |"
+
+
+def example_table(env: str) -> None:
+    """The example's table against the exact optimum (the SHAC study's ``lqr-gap/`` for hyperl_shac)."""
+    shac_runs = summaries(SHAC / "runs" / env, REFERENCE)
+    shac_gaps = lqr_instances(SHAC / "lqr-gap" / "gap.csv", REFERENCE)
+    reference = {
+        "finals": np.array([shac_runs[s]["final_eval_return"] for s in sorted(shac_runs)]),
+        "returns": np.array([shac_gaps[s]["return_mean"] for s in sorted(shac_gaps)]),
+    }
+    print(f"{env}: gap.py's map (cells inside and outside the training range); final evaluation: 100 episodes\n")
+    print(
+        "| agent | seeds | final IQM [95% CI] | P(agent > hyperl_shac), final | cost / LQR's, inside | "
+        "P(agent > hyperl_shac), inside | cost / LQR's, outside | seconds per run | teacher CPU s per run | "
+        "CPU-hours, all runs |"
+    )
+    print("|---|---|---|---|---:|---|---:|---:|---:|---:|")
+    for agent in ("dagger", "hyperl_dagger"):
+        runs = summaries(HERE / "runs" / env, agent)
+        if runs:
+            print(lqr_row(agent, runs, lqr_instances(HERE / "lqr-gap" / env / "gap.csv", agent), reference))
+    print(lqr_row(REFERENCE, shac_runs, shac_gaps, reference))
+
+
 def row(agent: str, runs: dict[int, dict], gaps: dict[int, dict], mpc: dict, reference: dict, pooled: dict) -> str:
     """The row of ``agent``; reach and steps from ``pooled`` (``diagnosis/reach.csv``) where ``gaps`` lacks them."""
     seeds = sorted(runs)
@@ -83,6 +149,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--env", default="gyre_param")
     env = parser.parse_args().env
+    if env == "reaction_diffusion":
+        return example_table(env)
     shac_runs = summaries(SHAC / "runs" / env, REFERENCE)
     shac_gaps, shac_mpc = instances(SHAC / "optimal-control" / env / "oc_gap.csv", REFERENCE)
     reach_csv = HERE.parent / "diagnosis" / "reach.csv"  # the SHAC study's oc_gap.csv predates its reach column
