@@ -57,6 +57,7 @@ def lqr_instances(gap_csv: Path, agent: str) -> dict[int, dict]:
     return {
         seed: {
             "return_mean": np.mean([float(r["return_mean"]) for r in by["True"]]),
+            "outside_return": np.mean([float(r["return_mean"]) for r in by["False"]]),
             "inside": np.mean([float(r["cost_ratio"]) for r in by["True"]]),
             "outside": np.mean([float(r["cost_ratio"]) for r in by["False"]]),
         }
@@ -64,8 +65,16 @@ def lqr_instances(gap_csv: Path, agent: str) -> dict[int, dict]:
     }
 
 
-def lqr_row(agent: str, runs: dict[int, dict], gaps: dict[int, dict], reference: dict) -> str:
-    """The example's row of ``agent``: as :func:`row`, with the cost against LQR's in place of MPC's."""
+def print_hypernetwork_against_mlp(scores: dict[str, dict[str, np.ndarray]]) -> None:
+    """P(hyperl_dagger > dagger) on each of the score sets both agents have (``{agent: {name: per-seed scores}}``)."""
+    if {"dagger", "hyperl_dagger"} <= scores.keys():
+        hyper, mlp = scores["hyperl_dagger"], scores["dagger"]
+        parts = (f"{name} {improvement_text(hyper[name], mlp[name], key=f'hyper {name}')}" for name in hyper)
+        print("\nP(hyperl_dagger > dagger): " + "; ".join(parts))
+
+
+def lqr_row(agent: str, runs: dict[int, dict], gaps: dict[int, dict], reference: dict) -> tuple[str, dict]:
+    """The example's row of ``agent`` and its per-seed scores: as :func:`row`, with LQR's cost in place of MPC's."""
     seeds = sorted(runs)
     finals = np.array([runs[s]["final_eval_return"] for s in seeds])
     returns = np.array([gaps[s]["return_mean"] for s in seeds])
@@ -84,7 +93,8 @@ def lqr_row(agent: str, runs: dict[int, dict], gaps: dict[int, dict], reference:
         "—" if None in teacher else f"{min(teacher):,.0f}–{max(teacher):,.0f}",
         f"{sum(seconds) / 3600:.2f}",
     ]
-    return "| " + " | ".join(cells) + " |"
+    outside_returns = np.array([gaps[s]["outside_return"] for s in seeds])
+    return "| " + " | ".join(cells) + " |", {"final": finals, "inside": returns, "outside": outside_returns}
 
 
 def example_table(env: str) -> None:
@@ -102,15 +112,22 @@ def example_table(env: str) -> None:
         "CPU-hours, all runs |"
     )
     print("|---|---|---|---|---:|---|---:|---:|---:|---:|")
+    scores = {}
     for agent in ("dagger", "hyperl_dagger"):
         runs = summaries(HERE / "runs" / env, agent)
         if runs:
-            print(lqr_row(agent, runs, lqr_instances(HERE / "lqr-gap" / env / "gap.csv", agent), reference))
-    print(lqr_row(REFERENCE, shac_runs, shac_gaps, reference))
+            gaps = lqr_instances(HERE / "lqr-gap" / env / "gap.csv", agent)
+            text, scores[agent] = lqr_row(agent, runs, gaps, reference)
+            print(text)
+    print(lqr_row(REFERENCE, shac_runs, shac_gaps, reference)[0])
+    print_hypernetwork_against_mlp(scores)
 
 
-def row(agent: str, runs: dict[int, dict], gaps: dict[int, dict], mpc: dict, reference: dict, pooled: dict) -> str:
-    """The row of ``agent``; reach and steps from ``pooled`` (``diagnosis/reach.csv``) where ``gaps`` lacks them."""
+def row(
+    agent: str, runs: dict[int, dict], gaps: dict[int, dict], mpc: dict, reference: dict, pooled: dict
+) -> tuple[str, dict]:
+    """The row of ``agent`` and its per-seed scores; reach and steps from ``pooled`` (``diagnosis/reach.csv``)
+    where ``gaps`` lacks them."""
     seeds = sorted(runs)
     finals = np.array([runs[s]["final_eval_return"] for s in seeds])
     returns = np.array([float(gaps[s]["return_mean"]) for s in seeds])
@@ -142,7 +159,7 @@ def row(agent: str, runs: dict[int, dict], gaps: dict[int, dict], mpc: dict, ref
         "—" if None in teacher else f"{min(teacher):,.0f}–{max(teacher):,.0f}",
         f"{sum(seconds) / 3600:.2f}",
     ]
-    return "| " + " | ".join(cells) + " |"
+    return "| " + " | ".join(cells) + " |", {"final": finals, "32 instances": returns}
 
 
 def main() -> None:
@@ -168,12 +185,15 @@ def main() -> None:
     )
     print("|---|---|---|---|---:|---|---:|---:|---:|---:|---:|---:|")
     gap_csv = HERE / "optimal-control" / env / "oc_gap.csv"
+    scores = {}
     for agent in ("dagger", "hyperl_dagger"):
         runs = summaries(HERE / "runs" / env, agent)
         if runs:
             gaps, mpc = instances(gap_csv, agent)
-            print(row(agent, runs, gaps, mpc, reference, {}))
-    print(row(REFERENCE, shac_runs, shac_gaps, shac_mpc, reference, shac_reach))
+            text, scores[agent] = row(agent, runs, gaps, mpc, reference, {})
+            print(text)
+    print(row(REFERENCE, shac_runs, shac_gaps, shac_mpc, reference, shac_reach)[0])
+    print_hypernetwork_against_mlp(scores)
 
 
 if __name__ == "__main__":
