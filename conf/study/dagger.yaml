@@ -3,7 +3,7 @@
 # ks_param) or 0-2 (the example, through its --config-dir), each run in <env>/<agent>/seed<N>:
 #   python train.py +study=dagger env=gyre_param -m          (docs/results/cpu-quick/optimum/run.sh dagger)
 # The quick protocol's 200 episodes, 10 per DAgger iteration (KS: 50, protocol.n_envs=50 in run.sh, since a KS plan
-# costs about as much for 50 rows as for 10), and 50 regression steps per episode; the teacher is
+# call for 50 rows costs about twice one for 10), and 50 regression steps per episode; the teacher is
 # the system's MPC on its own schedule (a plan every replan_every steps), its CPU-seconds in each summary.json.
 # Re-running skips finished runs (summary.json) and resumes interrupted ones (checkpoint.pt).
 defaults:

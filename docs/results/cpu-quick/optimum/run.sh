@@ -4,8 +4,8 @@
 #   converged  sac (tuned: lr 1e-3) and hyperl_sac (its own rates) on ks_param for 768 episodes, and tuned sac
 #              (lr 1e-3, 400-300) on gyre_param for 1920 episodes: SHAC's frame budgets, seeds 0-2
 #   dagger     dagger and hyperl_dagger (conf/study/dagger.yaml): gyre_param and ks_param seeds 0-4, the example 0-2;
-#              on KS 50 episodes a DAgger iteration (4 iterations): a KS plan costs about as much for 50 rows as
-#              for 10, and at 10 a run's 4,000 plans would take its teacher about 1.6 CPU-hours
+#              on KS 50 episodes a DAgger iteration (4 iterations): a KS plan call for 50 rows costs about twice
+#              one for 10 (dagger/plan_cost.py), so a label costs 2.5 times less
 #   diagnose   the gyre's reach rates, cost split, failure classes and worst trajectories (diagnose.py: diagnosis/)
 set -euo pipefail
 cd "$(dirname "$0")/../../../.."
