@@ -92,4 +92,7 @@ def test_a_run_records_the_machine_that_tells_whether_bits_are_owed():
     assert same_float_kind(machine, dict(machine))
     assert not same_float_kind(machine, machine | {"kernel_env": {"MKL_ENABLE_INSTRUCTIONS": "AVX2"}})
     assert not same_float_kind(machine, machine | {"torch_threads": machine["torch_threads"] + 1})
+    # An AMD and an Intel CPU can report the same flags and kernel choice and still differ in float32's last bits.
+    assert not same_float_kind(machine, machine | {"cpu_vendor": "SomeOtherVendor"})
+    assert same_float_kind(machine, {k: v for k, v in machine.items() if k != "cpu_vendor"})  # an older record
     assert not same_float_kind(None, machine)  # a run made before runs recorded their machine owes no bits

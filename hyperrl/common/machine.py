@@ -27,7 +27,7 @@ __all__ = ["FLOAT_FLAGS", "FLOAT_ENV_VARS", "MACHINE_KEYS", "cpu_vendor", "machi
 FLOAT_FLAGS = ("avx2", "fma", "avx512f", "avx512_bf16", "avx512_fp16", "amx_tile", "amx_bf16", "amx_int8")
 # Environment variables that pick other kernels on the same CPU (MKL_ENABLE_INSTRUCTIONS=AVX2 on an Intel CPU).
 FLOAT_ENV_VARS = ("MKL_ENABLE_INSTRUCTIONS", "ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA")
-MACHINE_KEYS = ("cpu", "cpu_flags", "cpu_capability", "kernel_env", "torch", "torch_threads", "arch")
+MACHINE_KEYS = ("cpu", "cpu_vendor", "cpu_flags", "cpu_capability", "kernel_env", "torch", "torch_threads", "arch")
 
 
 @cache
@@ -57,10 +57,11 @@ def cpu_vendor() -> str:
 
 
 def machine_record() -> dict[str, Any]:
-    """CPU model, its float-relevant flags, torch's kernel choice and version, threads: plain values for JSON."""
-    model, _, flags = _cpuinfo()
+    """CPU model and vendor, its float-relevant flags, torch's kernel choice and version, threads: plain values."""
+    model, vendor, flags = _cpuinfo()
     return {
         "cpu": model,
+        "cpu_vendor": vendor,
         "cpu_flags": list(flags),
         "cpu_capability": torch.backends.cpu.get_cpu_capability(),
         "kernel_env": {name: os.environ[name] for name in FLOAT_ENV_VARS if name in os.environ},
@@ -73,10 +74,12 @@ def machine_record() -> dict[str, Any]:
 def same_float_kind(a: dict[str, Any] | None, b: dict[str, Any] | None) -> bool:
     """Whether float32 results made on machine ``a`` must equal those of ``b`` bit for bit.
 
-    The same CPU flags, kernel choice, kernel variables, torch version and thread count. A missing record
-    (a run made before runs recorded their machine) owes nothing.
+    The same CPU flags, kernel choice, kernel variables, torch version and thread count, and the same CPU vendor
+    where both records name one (records made before they did are compared on the rest). A missing record (a run
+    made before runs recorded their machine) owes nothing.
     """
     if not a or not b:
         return False
     keys = ("cpu_flags", "cpu_capability", "kernel_env", "torch", "torch_threads", "arch")
-    return all(a.get(key) == b.get(key) for key in keys)
+    vendors = a.get("cpu_vendor"), b.get("cpu_vendor")
+    return all(a.get(key) == b.get(key) for key in keys) and (None in vendors or vendors[0] == vendors[1])
