@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 import torch
 import torchrl
 from hydra import compose, initialize_config_dir
@@ -31,3 +32,9 @@ def reference_platform() -> dict[str, str]:
         "cpu_capability": torch.backends.cpu.get_cpu_capability(),
         "cpu_vendor": cpu_vendor(),
     }
+
+
+def skip_unless_recorded_here(recorded: dict[str, str]) -> None:
+    """Skip the calling test unless ``recorded`` (a reference's ``platform``) is :func:`reference_platform`."""
+    if reference_platform() != recorded:
+        pytest.skip(f"reference recorded on {recorded}, this is {reference_platform()}")

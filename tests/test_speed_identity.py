@@ -30,7 +30,7 @@ from tensordict import TensorDictBase
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from smoke_config import make_cfg, reference_platform  # noqa: E402
+from smoke_config import make_cfg, reference_platform, skip_unless_recorded_here  # noqa: E402
 
 from hyperrl.envs import GyreEnv, KSEnv  # noqa: E402
 from hyperrl.envs.base import ParametricEnv  # noqa: E402
@@ -84,8 +84,7 @@ def smoke_metrics(overrides: list[str], run_dir: Path) -> list[dict[str, str]]:
 
 def _reference() -> dict:
     reference = json.loads(REFERENCE.read_text())
-    if reference_platform() != reference["platform"]:
-        pytest.skip(f"reference recorded on {reference['platform']}, this is {reference_platform()}")
+    skip_unless_recorded_here(reference["platform"])
     return reference
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from smoke_config import make_cfg, reference_platform
+from smoke_config import make_cfg, skip_unless_recorded_here
 from torchrl.objectives import SoftUpdate
 
 from hyperrl.agents import build_agent
@@ -102,8 +102,7 @@ def _weights_sha256(path: Path) -> str:
 @pytest.mark.parametrize("name", ["td3", "hyperl"])
 def test_td3_smoke_runs_match_the_recorded_reference(tmp_path, name):
     reference = json.loads(REFERENCE.read_text())
-    if reference_platform() != reference["platform"]:
-        pytest.skip(f"reference recorded on {reference['platform']}, this is {reference_platform()}")
+    skip_unless_recorded_here(reference["platform"])
     train(make_cfg(f"agent={name}", "collector.reset_at_each_iter=true", *reference["overrides"]), tmp_path)
     with open(tmp_path / "metrics.csv", newline="") as fh:
         rows = [{k: v for k, v in row.items() if k != "seconds"} for row in csv.DictReader(fh)]
