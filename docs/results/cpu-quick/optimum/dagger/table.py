@@ -73,25 +73,39 @@ def print_hypernetwork_against_mlp(scores: dict[str, dict[str, np.ndarray]]) -> 
         print("\nP(hyperl_dagger > dagger): " + "; ".join(parts))
 
 
-def lqr_row(agent: str, runs: dict[int, dict], gaps: dict[int, dict], reference: dict) -> tuple[str, dict]:
+def against(scores: np.ndarray, reference: dict[str, np.ndarray] | None, name: str, key: str) -> str:
+    """P(scores > the reference's ``name`` scores) with its interval; ``—`` in the reference's own row (None)."""
+    return "—" if reference is None else improvement_text(scores, reference[name], key=key)
+
+
+def run_cost_cells(runs: dict[int, dict]) -> list[str]:
+    """A row's last cells: the range of a run's seconds and of its teacher's CPU-seconds, and all runs' CPU-hours."""
+    seconds = [r["seconds"] for r in runs.values()]
+    teacher = [r.get("teacher_cpu_seconds") for r in runs.values()]
+    return [
+        f"{min(seconds):,.0f}–{max(seconds):,.0f}",
+        "—" if None in teacher else f"{min(teacher):,.0f}–{max(teacher):,.0f}",
+        f"{sum(seconds) / 3600:.2f}",
+    ]
+
+
+def lqr_row(
+    agent: str, runs: dict[int, dict], gaps: dict[int, dict], reference: dict | None
+) -> tuple[str, dict[str, np.ndarray]]:
     """The example's row of ``agent`` and its per-seed scores: as :func:`row`, with LQR's cost in place of MPC's."""
     seeds = sorted(runs)
     finals = np.array([runs[s]["final_eval_return"] for s in seeds])
     returns = np.array([gaps[s]["return_mean"] for s in seeds])
     inside, outside = (np.array([gaps[s][cells] for s in seeds]) for cells in ("inside", "outside"))
-    seconds = [runs[s]["seconds"] for s in seeds]
-    teacher = [runs[s].get("teacher_cpu_seconds") for s in seeds]
     cells = [
         agent,
         ", ".join(map(str, seeds)),
         iqm_text(finals, key=agent),
-        "—" if agent == REFERENCE else improvement_text(finals, reference["finals"], key=f"final {agent}"),
+        against(finals, reference, "final", key=f"final {agent}"),
         f"{inside.mean():.3f} ± {inside.std():.3f}",
-        "—" if agent == REFERENCE else improvement_text(returns, reference["returns"], key=f"lqr {agent}"),
+        against(returns, reference, "inside", key=f"lqr {agent}"),
         f"{outside.mean():.2f} ± {outside.std():.2f}",
-        f"{min(seconds):,.0f}–{max(seconds):,.0f}",
-        "—" if None in teacher else f"{min(teacher):,.0f}–{max(teacher):,.0f}",
-        f"{sum(seconds) / 3600:.2f}",
+        *run_cost_cells(runs),
     ]
     outside_returns = np.array([gaps[s]["outside_return"] for s in seeds])
     return "| " + " | ".join(cells) + " |", {"final": finals, "inside": returns, "outside": outside_returns}
@@ -99,12 +113,12 @@ def lqr_row(agent: str, runs: dict[int, dict], gaps: dict[int, dict], reference:
 
 def example_table(env: str) -> None:
     """The example's table against the exact optimum (the SHAC study's ``lqr-gap/`` for hyperl_shac)."""
-    shac_runs = summaries(SHAC / "runs" / env, REFERENCE)
-    shac_gaps = lqr_instances(SHAC / "lqr-gap" / "gap.csv", REFERENCE)
-    reference = {
-        "finals": np.array([shac_runs[s]["final_eval_return"] for s in sorted(shac_runs)]),
-        "returns": np.array([shac_gaps[s]["return_mean"] for s in sorted(shac_gaps)]),
-    }
+    shac_row, reference = lqr_row(
+        REFERENCE,
+        summaries(SHAC / "runs" / env, REFERENCE),
+        lqr_instances(SHAC / "lqr-gap" / "gap.csv", REFERENCE),
+        None,
+    )
     print(f"{env}: gap.py's map (cells inside and outside the training range); final evaluation: 100 episodes\n")
     print(
         "| agent | seeds | final IQM [95% CI] | P(agent > hyperl_shac), final | cost / LQR's, inside | "
@@ -119,15 +133,15 @@ def example_table(env: str) -> None:
             gaps = lqr_instances(HERE / "lqr-gap" / env / "gap.csv", agent)
             text, scores[agent] = lqr_row(agent, runs, gaps, reference)
             print(text)
-    print(lqr_row(REFERENCE, shac_runs, shac_gaps, reference)[0])
+    print(shac_row)
     print_hypernetwork_against_mlp(scores)
 
 
 def row(
-    agent: str, runs: dict[int, dict], gaps: dict[int, dict], mpc: dict, reference: dict, pooled: dict
-) -> tuple[str, dict]:
-    """The row of ``agent`` and its per-seed scores; reach and steps from ``pooled`` (``diagnosis/reach.csv``)
-    where ``gaps`` lacks them."""
+    agent: str, runs: dict[int, dict], gaps: dict[int, dict], mpc: dict, reference: dict | None, pooled: dict
+) -> tuple[str, dict[str, np.ndarray]]:
+    """The row of ``agent`` and its per-seed scores (``reference``: hyperl_shac's, None in its own row); reach and
+    steps from ``pooled`` (``diagnosis/reach.csv``) where ``gaps`` lacks them."""
     seeds = sorted(runs)
     finals = np.array([runs[s]["final_eval_return"] for s in seeds])
     returns = np.array([float(gaps[s]["return_mean"]) for s in seeds])
@@ -141,23 +155,17 @@ def row(
     else:
         reach_text = steps_text = "—"
     cheaper = float(mpc["seconds_per_step"]) / np.mean([float(gaps[s]["seconds_per_step"]) for s in seeds])
-    seconds = [runs[s]["seconds"] for s in seeds]
-    teacher = [runs[s].get("teacher_cpu_seconds") for s in seeds]
-    against = "—" if agent == REFERENCE else improvement_text(finals, reference["finals"], key=f"final {agent}")
-    against_oc = "—" if agent == REFERENCE else improvement_text(returns, reference["returns"], key=f"oc {agent}")
     cells = [
         agent,
         ", ".join(map(str, seeds)),
         iqm_text(finals, key=agent),
-        against,
+        against(finals, reference, "final", key=f"final {agent}"),
         f"{cost.mean():.2f} ± {cost.std():.2f}",
-        against_oc,
+        against(returns, reference, "32 instances", key=f"oc {agent}"),
         reach_text,
         steps_text,
         f"{cheaper:,.0f}x",
-        f"{min(seconds):,.0f}–{max(seconds):,.0f}",
-        "—" if None in teacher else f"{min(teacher):,.0f}–{max(teacher):,.0f}",
-        f"{sum(seconds) / 3600:.2f}",
+        *run_cost_cells(runs),
     ]
     return "| " + " | ".join(cells) + " |", {"final": finals, "32 instances": returns}
 
@@ -168,15 +176,13 @@ def main() -> None:
     env = parser.parse_args().env
     if env == "reaction_diffusion":
         return example_table(env)
-    shac_runs = summaries(SHAC / "runs" / env, REFERENCE)
     shac_gaps, shac_mpc = instances(SHAC / "optimal-control" / env / "oc_gap.csv", REFERENCE)
     reach_csv = HERE.parent / "diagnosis" / "reach.csv"  # the SHAC study's oc_gap.csv predates its reach column
     pooled = {r["controller"]: r for r in read_rows(reach_csv)}
     shac_reach = pooled.get(REFERENCE, {}) if env == "gyre_param" else {}
-    reference = {
-        "finals": np.array([shac_runs[s]["final_eval_return"] for s in sorted(shac_runs)]),
-        "returns": np.array([float(shac_gaps[s]["return_mean"]) for s in sorted(shac_gaps)]),
-    }
+    shac_row, reference = row(
+        REFERENCE, summaries(SHAC / "runs" / env, REFERENCE), shac_gaps, shac_mpc, None, shac_reach
+    )
     print(f"{env}: the 32 MPC instances (seed 123456); final evaluation: the protocol's 100 episodes\n")
     print(
         "| agent | seeds | final IQM [95% CI] | P(agent > hyperl_shac), final | cost / MPC's | "
@@ -192,7 +198,7 @@ def main() -> None:
             gaps, mpc = instances(gap_csv, agent)
             text, scores[agent] = row(agent, runs, gaps, mpc, reference, {})
             print(text)
-    print(row(REFERENCE, shac_runs, shac_gaps, shac_mpc, reference, shac_reach)[0])
+    print(shac_row)
     print_hypernetwork_against_mlp(scores)
 
 
