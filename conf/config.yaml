@@ -9,6 +9,7 @@ defaults:
 seed: 0
 device: auto          # auto | cpu | cuda | cuda:1 ...
 params_source: "true"  # what the policy sees of mu: true | nominal | noisy:SIGMA | learned:PATH (docs/estimation.md)
+init_actor: null      # PATH (an actor.pt or its run folder): start from that policy's actor, e.g. SHAC from a DAgger run
 precision: fp32       # fp32 | bf16 (autocast in the networks) | bf16-matmul: docs/precision.md
 torch_threads: 1      # intra-op threads on CPU; measured: 2 threads are 5-10x slower once another process shares 2 cores
 resume: auto          # auto: continue an interrupted run of this config in hydra.run.dir, leave a finished one;

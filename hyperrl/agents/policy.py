@@ -32,6 +32,7 @@ __all__ = [
     "load_policy",
     "read_policy_record",
     "read_checkpoint",
+    "warm_start",
 ]
 
 POLICY_FORMAT = 1  # bump when the record's layout changes; load_policy refuses other versions
@@ -172,3 +173,44 @@ def load_policy(path: str | Path, device: torch.device | str = "cpu") -> TensorD
     actor = actor.to(device).eval()
     actor.record = {k: v for k, v in record.items() if k != "state_dict"}
     return actor
+
+
+def warm_start(agent: Any, path: str | Path) -> dict[str, Any]:
+    """Start ``agent``'s actor from the policy at ``path`` (an ``actor.pt`` or its run folder): fine-tuning.
+
+    The file's weights must fit the actor name for name and shape for shape: the same architecture, widths and
+    dims (``dagger`` fits ``shac`` and ``td3``, ``hyperl_dagger`` fits ``hyperl_shac`` and ``hyperl``). A target
+    actor (TD3's) starts from the same weights. The critics start fresh. Raises ``ValueError`` naming the first
+    name or shape that does not fit; returns the file's metadata (agent, seed, episodes; no weights).
+
+    Example:
+        >>> import tempfile
+        >>> from hyperrl.agents.shac import build_shac_agent
+        >>> from hyperrl.envs import GyreEnv
+        >>> env = GyreEnv(batch_size=[2], seed=0)
+        >>> teacher = build_actor(AGENTS["dagger"], env.obs_dim, env.params_dim, env.action_dim)
+        >>> folder = tempfile.mkdtemp()
+        >>> save_policy(policy_record("dagger", AGENTS["dagger"], teacher, (3, 4, 2), {}), folder + "/actor.pt")
+        >>> student = build_shac_agent("shac", env)
+        >>> warm_start(student, folder)["agent"]
+        'dagger'
+        >>> torch.equal(student.actor.state_dict()["module.net.0.weight"], teacher.state_dict()["module.net.0.weight"])
+        True
+    """
+    record = read_policy_record(path)
+    weights, own = record["state_dict"], agent.actor.state_dict()
+    for name, tensor in own.items():
+        if name not in weights:
+            raise ValueError(f"{path} holds a {record['agent']} actor without {name}: it does not fit {agent.name}'s")
+        if weights[name].shape != tensor.shape:
+            raise ValueError(
+                f"{path} holds a {record['agent']} actor whose {name} is {tuple(weights[name].shape)}, "
+                f"{agent.name}'s is {tuple(tensor.shape)}: start from a policy of the same architecture and dims"
+            )
+    if extra := sorted(set(weights) - set(own)):
+        raise ValueError(f"{path} holds a {record['agent']} actor with {extra[0]}, which {agent.name}'s lacks")
+    agent.actor.load_state_dict(weights)  # in place: the loss module's actor parameters are the module's own
+    target = getattr(agent.loss, "target_actor_network_params", None)
+    if target is not None:  # TD3's delayed actor; SHAC's "target" actor is the actor itself
+        target.data.copy_(agent.loss.actor_network_params.data)
+    return {k: v for k, v in record.items() if k != "state_dict"}

@@ -256,6 +256,9 @@ class TrainSchema:
     # what the policy sees as mu while training: true | nominal | noisy:SIGMA | sysid | learned:PATH
     # (hyperrl.estimation; checked by the trainer). true leaves the run exactly as before the option.
     params_source: str = "true"
+    # PATH: a fresh run's actor starts from the policy there (an actor.pt or its run folder), e.g. a DAgger run's
+    # for SHAC to fine-tune (hyperrl.agents.policy.warm_start). null: from the seed's random weights.
+    init_actor: str | None = None
     resume: Any = "auto"  # true | false | auto (checked by the trainer: OmegaConf has no bool-or-str type)
     overwrite: bool = False  # true: remove the run folder's old run first (hyperrl.training.train.decide_resume)
     logger: LoggerConfig = field(default_factory=LoggerConfig)

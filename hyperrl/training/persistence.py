@@ -262,16 +262,17 @@ def _code_version() -> str | None:
 
 
 # ---------------------------------------------------------------------------- is it the same run?
-_COMPARED_TOP = (("seed", None), ("precision", "fp32"), ("params_source", "true"))
+_COMPARED_TOP = (("seed", None), ("precision", "fp32"), ("params_source", "true"), ("init_actor", None))
 _COMPARED_SECTIONS = ("env", "agent", "protocol")
 
 
 def config_differences(previous: dict[str, Any], current: dict[str, Any]) -> list[str]:
     """The keys that make ``current`` another run than ``previous``, each as ``key: OLD in the run, NEW now``.
 
-    Seed, precision, what the policy sees of mu, and the env, agent and protocol sections. A key that only
-    one side has is a key added to (or dropped from) the configs since the run was made; it takes its default
-    there, so only the keys both sides hold are compared (and the sections' ``name``).
+    Seed, precision, what the policy sees of mu, the policy it starts from (``init_actor``), and the env, agent and
+    protocol sections. A key that only one side has is a key added to (or dropped from) the configs since the run
+    was made; it takes its default there, so only the keys both sides hold are compared (and the sections'
+    ``name``).
 
     Example:
         >>> run = {"seed": 0, "env": {"name": "gyre"}, "agent": {"name": "td3", "actor_lr": 1e-4}}

@@ -24,6 +24,7 @@ from torchrl.envs import TransformedEnv
 from hyperrl.agents.base import Agent, build_agent
 from hyperrl.agents.config import AGENTS, AgentConfig
 from hyperrl.agents.dagger import DaggerAgent, build_dagger_agent, check_plannable
+from hyperrl.agents.policy import warm_start
 from hyperrl.agents.shac import ShacAgent, build_shac_agent, check_differentiable, with_system_window
 from hyperrl.common.checks import check_seed, resolve_device
 from hyperrl.common.errors import ConfigError
@@ -121,6 +122,9 @@ def prepare_run(cfg: DictConfig | Mapping[str, Any], run_dir: Path) -> TrainingR
     except FolderInUse as err:
         raise ConfigError(str(err)) from None
     run.resume, run.finished = decide_resume(run, config)
+    fresh = not run.resume and run.finished is None  # a resumed run's actor comes from its checkpoint
+    if fresh and (init_actor := config.get("init_actor")) is not None and not Path(init_actor).exists():
+        raise ConfigError(f"init_actor={init_actor}: no such file or folder")
     return run
 
 
@@ -232,6 +236,7 @@ def build_envs_and_agent(run: TrainingRun) -> tuple[ParametricEnv, ParametricEnv
     Seeds torch first: the agent's initial weights follow from the run's seed. A SHAC agent rolls its own
     ``rollout_envs`` episodes through the physics, on the true mu, and needs the system's transition.
     A DAgger agent needs it too (its MPC teacher plans through it), and learns on the true mu as well.
+    ``init_actor`` starts a fresh run's actor from another run's policy (:func:`~hyperrl.agents.policy.warm_start`).
     """
     protocol = run.protocol
     torch.manual_seed(run.seed)
@@ -263,6 +268,11 @@ def build_envs_and_agent(run: TrainingRun) -> tuple[ParametricEnv, ParametricEnv
             env, eval_env = with_params_source(run, env, eval_env)
     except ValueError as err:
         raise ConfigError(str(err)) from None
+    if (init_actor := run.config.get("init_actor")) is not None and not run.resume:  # a resumed run loads its own
+        try:
+            warm_start(agent, init_actor)
+        except (ValueError, FileNotFoundError) as err:
+            raise ConfigError(f"init_actor: {err}") from None
     protocol.validate(episode_steps=env.max_steps, policy_delay=int(agent.config.policy_delay))
     return env, eval_env, agent
 
