@@ -11,7 +11,9 @@ Per agent of ``runs/<env>/`` (dagger, hyperl_dagger), and for hyperl_shac of the
 (``optimal-control/<env>/oc_gap.csv``, from ``python -m hyperrl.control``), the cost against MPC's there (mean ±
 std over seeds), the reach rate and median steps to reach, how many times cheaper than MPC the policy acts per step
 (both timed in the same ``hyperrl.control`` call), and a run's seconds and its teacher's CPU-seconds, with the
-CPU-hours of all the agent's runs. Intervals and probabilities need 3 seeds of both sides.
+CPU-hours of all the agent's runs. Intervals and probabilities need 3 seeds of both sides. Where
+``../finetune/runs/<env>/`` holds runs, a row for hyperl_shac fine-tuning hyperl_dagger's policies (both stages'
+seconds), and P(fine-tuned > hyperl_dagger).
 """
 
 from __future__ import annotations
@@ -28,6 +30,8 @@ from hyperrl.report.statistics import improvement_text, iqm_text
 HERE = Path(__file__).resolve().parent
 SHAC = HERE.parents[1] / "shac"
 REFERENCE = "hyperl_shac"
+FINETUNE = HERE.parent / "finetune"  # hyperl_shac runs started from hyperl_dagger's actors (conf/study/finetune.yaml)
+FINETUNED = "hyperl_dagger, then hyperl_shac"
 
 
 def summaries(runs: Path, agent: str) -> dict[int, dict]:
@@ -170,6 +174,27 @@ def row(
     return "| " + " | ".join(cells) + " |", {"final": finals, "32 instances": returns}
 
 
+def finetuned_row(env: str, reference: dict) -> dict[str, np.ndarray] | None:
+    """Print the row of hyperl_shac fine-tuning hyperl_dagger (``../finetune/``), if its runs exist, and return its
+    per-seed scores. Its seconds and CPU-hours are both stages', the DAgger run's and the fine-tuning's."""
+    tuned = summaries(FINETUNE / "runs" / env, REFERENCE)
+    if not tuned:
+        return None
+    imitated = summaries(HERE / "runs" / env, "hyperl_dagger")
+    both = {
+        seed: {**run, "seconds": run["seconds"] + imitated[seed]["seconds"], **teacher_seconds(imitated[seed])}
+        for seed, run in tuned.items()
+    }
+    gaps, mpc = instances(FINETUNE / "optimal-control" / env / "oc_gap.csv", REFERENCE)
+    text, scores = row(FINETUNED, both, gaps, mpc, reference, {})
+    print(text)
+    return scores
+
+
+def teacher_seconds(summary: dict) -> dict[str, float]:
+    return {"teacher_cpu_seconds": summary["teacher_cpu_seconds"]} if "teacher_cpu_seconds" in summary else {}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--env", default="gyre_param")
@@ -198,8 +223,13 @@ def main() -> None:
             gaps, mpc = instances(gap_csv, agent)
             text, scores[agent] = row(agent, runs, gaps, mpc, reference, {})
             print(text)
+    tuned = finetuned_row(env, reference)
     print(shac_row)
     print_hypernetwork_against_mlp(scores)
+    if tuned is not None and "hyperl_dagger" in scores:
+        before, after = scores["hyperl_dagger"], tuned
+        parts = (f"{name} {improvement_text(after[name], before[name], key=f'tuned {name}')}" for name in after)
+        print(f"P({FINETUNED} > hyperl_dagger, the policy it started from): " + "; ".join(parts))
 
 
 if __name__ == "__main__":
