@@ -12,8 +12,8 @@ Per agent of ``runs/<env>/`` (dagger, hyperl_dagger), and for hyperl_shac of the
 std over seeds), the reach rate and median steps to reach, how many times cheaper than MPC the policy acts per step
 (both timed in the same ``hyperrl.control`` call), and a run's seconds and its teacher's CPU-seconds, with the
 CPU-hours of all the agent's runs. Intervals and probabilities need 3 seeds of both sides. Where
-``../finetune/runs/<env>/`` holds runs, a row for hyperl_shac fine-tuning hyperl_dagger's policies (both stages'
-seconds), and P(fine-tuned > hyperl_dagger).
+``../finetune/runs/<env>/`` holds runs, a row for each SHAC agent fine-tuning a DAgger agent's policies (hyperl_shac
+from hyperl_dagger, shac from dagger; both stages' seconds), and P(fine-tuned > the policy it started from).
 """
 
 from __future__ import annotations
@@ -30,8 +30,8 @@ from hyperrl.report.statistics import improvement_text, iqm_text
 HERE = Path(__file__).resolve().parent
 SHAC = HERE.parents[1] / "shac"
 REFERENCE = "hyperl_shac"
-FINETUNE = HERE.parent / "finetune"  # hyperl_shac runs started from hyperl_dagger's actors (conf/study/finetune.yaml)
-FINETUNED = "hyperl_dagger, then hyperl_shac"
+FINETUNE = HERE.parent / "finetune"  # SHAC runs started from the DAgger runs' actors (conf/study/finetune.yaml)
+STARTED_FROM = {"hyperl_shac": "hyperl_dagger", "shac": "dagger"}  # the fine-tuning agent: the policy it started from
 
 
 def summaries(runs: Path, agent: str) -> dict[int, dict]:
@@ -174,19 +174,19 @@ def row(
     return "| " + " | ".join(cells) + " |", {"final": finals, "32 instances": returns}
 
 
-def finetuned_row(env: str, reference: dict) -> dict[str, np.ndarray] | None:
-    """Print the row of hyperl_shac fine-tuning hyperl_dagger (``../finetune/``), if its runs exist, and return its
-    per-seed scores. Its seconds and CPU-hours are both stages', the DAgger run's and the fine-tuning's."""
-    tuned = summaries(FINETUNE / "runs" / env, REFERENCE)
+def finetuned_row(env: str, agent: str, reference: dict) -> dict[str, np.ndarray] | None:
+    """Print the row of ``agent`` fine-tuning ``STARTED_FROM[agent]``'s policies (``../finetune/``), if its runs
+    exist, and return its per-seed scores. Its seconds and CPU-hours are both stages', DAgger's and SHAC's."""
+    tuned = summaries(FINETUNE / "runs" / env, agent)
     if not tuned:
         return None
-    imitated = summaries(HERE / "runs" / env, "hyperl_dagger")
+    imitated = summaries(HERE / "runs" / env, STARTED_FROM[agent])
     both = {
         seed: {**run, "seconds": run["seconds"] + imitated[seed]["seconds"], **teacher_seconds(imitated[seed])}
         for seed, run in tuned.items()
     }
-    gaps, mpc = instances(FINETUNE / "optimal-control" / env / "oc_gap.csv", REFERENCE)
-    text, scores = row(FINETUNED, both, gaps, mpc, reference, {})
+    gaps, mpc = instances(FINETUNE / "optimal-control" / env / "oc_gap.csv", agent)
+    text, scores = row(f"{STARTED_FROM[agent]}, then {agent}", both, gaps, mpc, reference, {})
     print(text)
     return scores
 
@@ -223,13 +223,14 @@ def main() -> None:
             gaps, mpc = instances(gap_csv, agent)
             text, scores[agent] = row(agent, runs, gaps, mpc, reference, {})
             print(text)
-    tuned = finetuned_row(env, reference)
+    tuned = {agent: finetuned_row(env, agent, reference) for agent in STARTED_FROM}
     print(shac_row)
     print_hypernetwork_against_mlp(scores)
-    if tuned is not None and "hyperl_dagger" in scores:
-        before, after = scores["hyperl_dagger"], tuned
-        parts = (f"{name} {improvement_text(after[name], before[name], key=f'tuned {name}')}" for name in after)
-        print(f"P({FINETUNED} > hyperl_dagger, the policy it started from): " + "; ".join(parts))
+    for agent, after in tuned.items():
+        if after is not None and (source := STARTED_FROM[agent]) in scores:
+            before = scores[source]
+            parts = (f"{name} {improvement_text(after[name], before[name], key=f'tuned {name}')}" for name in after)
+            print(f"P({source}, then {agent} > {source}, the policy it started from): " + "; ".join(parts))
 
 
 if __name__ == "__main__":
