@@ -7,7 +7,8 @@
 #              on KS 50 episodes a DAgger iteration (4 iterations): a KS plan call for 50 rows costs about twice
 #              one for 10 (dagger/plan_cost.py), so a label costs 2.5 times less
 #   finetune   hyperl_shac started from hyperl_dagger's actor of the same seed (conf/study/finetune.yaml), at the SHAC
-#              study's budgets and windows: gyre_param 1920 episodes, ks_param 768, seeds 0-4
+#              study's budgets and windows: gyre_param 1920 episodes, ks_param 768, seeds 0-4; on KS also shac
+#              from dagger's
 #   diagnose   the gyre's reach rates, cost split, failure classes and worst trajectories (diagnose.py: diagnosis/)
 set -euo pipefail
 cd "$(dirname "$0")/../../../.."
@@ -29,7 +30,9 @@ for stage in $STAGES; do
     finetune)
       FROM='init_actor=docs/results/cpu-quick/optimum/dagger/runs/${env.name}/hyperl_dagger/seed${seed}'
       python train.py +study=finetune env=gyre_param protocol.total_episodes=1920 protocol.eval_every=320 "$FROM" -m
-      python train.py +study=finetune env=ks_param protocol.total_episodes=768 protocol.eval_every=128 "$FROM" -m ;;
+      python train.py +study=finetune env=ks_param protocol.total_episodes=768 protocol.eval_every=128 "$FROM" -m
+      python train.py +study=finetune env=ks_param protocol.total_episodes=768 protocol.eval_every=128 agent=shac \
+        "${FROM/hyperl_dagger/dagger}" -m ;;
     diagnose)
       python docs/results/cpu-quick/optimum/diagnose.py ;;
     *) echo "error: unknown stage $stage (converged, dagger, finetune, diagnose)" >&2; exit 2 ;;
