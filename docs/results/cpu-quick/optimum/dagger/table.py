@@ -182,17 +182,17 @@ def finetuned_row(env: str, agent: str, reference: dict) -> dict[str, np.ndarray
         return None
     imitated = summaries(HERE / "runs" / env, STARTED_FROM[agent])
     both = {
-        seed: {**run, "seconds": run["seconds"] + imitated[seed]["seconds"], **teacher_seconds(imitated[seed])}
+        seed: {
+            **run,
+            "seconds": run["seconds"] + imitated[seed]["seconds"],
+            "teacher_cpu_seconds": imitated[seed].get("teacher_cpu_seconds"),
+        }
         for seed, run in tuned.items()
     }
     gaps, mpc = instances(FINETUNE / "optimal-control" / env / "oc_gap.csv", agent)
     text, scores = row(f"{STARTED_FROM[agent]}, then {agent}", both, gaps, mpc, reference, {})
     print(text)
     return scores
-
-
-def teacher_seconds(summary: dict) -> dict[str, float]:
-    return {"teacher_cpu_seconds": summary["teacher_cpu_seconds"]} if "teacher_cpu_seconds" in summary else {}
 
 
 def main() -> None:
